@@ -1,0 +1,47 @@
+cmake_minimum_required(VERSION 3.16)
+project(wave_stereo_ros C CXX)
+
+find_package(ament_cmake REQUIRED)
+find_package(ament_cmake_python REQUIRED)
+find_package(rosidl_default_generators REQUIRED)
+find_package(std_msgs REQUIRED)
+
+# Generates the Python module wave_stereo_ros.msg (plus C/C++ type support) and installs
+# msg/*.msg and .idl under share/. It also installs the generated Python package, which has the
+# same name as ours, through ament_python_install_package().
+rosidl_generate_interfaces(${PROJECT_NAME}
+  "msg/StereoInferenceInfo.msg"
+  DEPENDENCIES std_msgs
+)
+
+# ament_python_install_package() may be called only once per package name and rosidl has used
+# it, so our sources are merged into the same folder with install(DIRECTORY). Install rules run
+# in the order they are declared: our __init__.py replaces the empty generated one.
+install(DIRECTORY ${PROJECT_NAME}/
+  DESTINATION ${PYTHON_INSTALL_DIR}/${PROJECT_NAME}
+  PATTERN "__pycache__" EXCLUDE
+  PATTERN "*.pyc" EXCLUDE
+)
+
+# One launcher per console script listed in setup.cfg, in lib/<package>/ where `ros2 run` looks.
+file(STRINGS setup.cfg _console_scripts
+  REGEX "^[ \t]+[A-Za-z0-9_]+[ \t]*=[ \t]*[A-Za-z0-9_.]+:[A-Za-z0-9_]+[ \t]*$")
+if(NOT _console_scripts)
+  message(FATAL_ERROR "setup.cfg lists no console_scripts (name = module:function)")
+endif()
+set(PYTHON_EXECUTABLE "${Python3_EXECUTABLE}")
+foreach(_line IN LISTS _console_scripts)
+  string(REGEX MATCH "([A-Za-z0-9_]+)[ \t]*=[ \t]*([A-Za-z0-9_.]+):([A-Za-z0-9_]+)" _ "${_line}")
+  set(_name "${CMAKE_MATCH_1}")
+  set(ENTRY_MODULE "${CMAKE_MATCH_2}")
+  set(ENTRY_FUNCTION "${CMAKE_MATCH_3}")
+  configure_file(scripts/launcher.py.in "${CMAKE_CURRENT_BINARY_DIR}/launchers/${_name}" @ONLY)
+  install(PROGRAMS "${CMAKE_CURRENT_BINARY_DIR}/launchers/${_name}"
+    DESTINATION lib/${PROJECT_NAME})
+endforeach()
+
+install(DIRECTORY config/ DESTINATION share/${PROJECT_NAME}/config FILES_MATCHING PATTERN "*.yaml")
+install(DIRECTORY launch/ DESTINATION share/${PROJECT_NAME}/launch FILES_MATCHING PATTERN "*.py")
+
+ament_export_dependencies(rosidl_default_runtime)
+ament_package()

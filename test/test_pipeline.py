@@ -1,0 +1,173 @@
+"""The shared message layer: decoding, camera model and the published messages."""
+
+import numpy as np
+import pytest
+
+from wave_stereo_ros.pipeline import outputs
+from wave_stereo_ros.pipeline.camera_model import StereoCamera
+from wave_stereo_ros.pipeline.errors import InputError
+from wave_stereo_ros.pipeline.image_codec import decode_image, image_message
+from wave_stereo_ros.pipeline.typestore import deserialize, message_class, serialize
+
+FX, FY, CX, CY, BASELINE = 500.0, 480.0, 320.0, 240.0, 0.1
+WIDTH, HEIGHT = 640, 480
+
+
+def camera_info(cx=CX, tx=0.0, fx=FX, width=WIDTH, height=HEIGHT):
+    info = message_class('sensor_msgs/msg/CameraInfo')
+    return info(header=outputs.header(1, 2, 'left_optical'), height=height, width=width,
+                distortion_model='plumb_bob', d=np.zeros(5), k=np.zeros(9), r=np.eye(3).ravel(),
+                p=np.array([fx, 0, cx, tx, 0, FY, CY, 0, 0, 0, 1, 0], dtype=np.float64),
+                binning_x=0, binning_y=0,
+                roi=message_class('sensor_msgs/msg/RegionOfInterest')(
+                    x_offset=0, y_offset=0, height=0, width=0, do_rectify=False))
+
+
+def stereo_camera(cx_right=CX):
+    return StereoCamera.from_camera_infos(camera_info(), camera_info(cx=cx_right,
+                                                                     tx=-FX * BASELINE))
+
+
+class RawImage:
+    """A duck-typed sensor_msgs/Image such as rclpy delivers (bytes-like data)."""
+
+    def __init__(self, data, height, width, encoding, step, is_bigendian=0):
+        self.data, self.height, self.width = data, height, width
+        self.encoding, self.step, self.is_bigendian = encoding, step, is_bigendian
+
+
+RGB = np.arange(2 * 3 * 3, dtype=np.uint8).reshape(2, 3, 3)
+
+
+@pytest.mark.parametrize('encoding, channels', [
+    ('rgb8', RGB), ('bgr8', RGB[..., ::-1]),
+    ('rgba8', np.concatenate([RGB, np.full((2, 3, 1), 9, np.uint8)], axis=2)),
+    ('bgra8', np.concatenate([RGB[..., ::-1], np.full((2, 3, 1), 9, np.uint8)], axis=2))])
+def test_colour_encodings_decode_to_rgb_with_row_padding(encoding, channels):
+    padded = np.zeros((2, channels.shape[1] * channels.shape[2] + 5), np.uint8)
+    padded[:, :channels[0].size] = channels.reshape(2, -1)
+    msg = RawImage(padded.tobytes(), 2, 3, encoding, padded.shape[1])
+    np.testing.assert_array_equal(decode_image(msg), RGB)
+
+
+def test_mono_encodings_replicate_and_honour_byte_order():
+    mono8 = np.array([[0, 128, 255]], np.uint8)
+    decoded = decode_image(RawImage(mono8.tobytes(), 1, 3, 'mono8', 3))
+    np.testing.assert_array_equal(decoded, np.repeat(mono8[..., None], 3, axis=2))
+    values = np.array([[0, 257 * 100, 65535]], np.uint16)
+    for dtype, big in (('<u2', 0), ('>u2', 1)):
+        msg = RawImage(values.astype(dtype).tobytes(), 1, 3, 'mono16', 6, big)
+        np.testing.assert_array_equal(decode_image(msg)[0, :, 0], [0, 100, 255])
+
+
+@pytest.mark.parametrize('msg, fragment', [
+    (RawImage(b'\0' * 12, 2, 2, 'bayer_rggb8', 6), 'unsupported encoding'),
+    (RawImage(b'\0' * 11, 2, 2, 'rgb8', 6), 'truncated'),
+    (RawImage(b'\0' * 8, 2, 2, 'rgb8', 4), 'step 4 is shorter'),
+    (RawImage(b'', 0, 2, 'rgb8', 6), 'empty image')])
+def test_malformed_images_raise_input_errors(msg, fragment):
+    with pytest.raises(InputError, match=fragment):
+        decode_image(msg, 'left')
+
+
+def test_camera_model_reads_baseline_and_validates():
+    camera = stereo_camera()
+    assert (camera.fx, camera.fy, camera.cx_left, camera.cy) == (FX, FY, CX, CY)
+    assert camera.baseline == pytest.approx(BASELINE)
+    with pytest.raises(InputError, match='all-zero P'):
+        zero = camera_info()
+        zero.p = np.zeros(12)
+        StereoCamera.from_camera_infos(zero, camera_info(tx=-50.0))
+    with pytest.raises(InputError, match='non-positive baseline'):
+        StereoCamera.from_camera_infos(camera_info(), camera_info(tx=+50.0))
+    with pytest.raises(InputError, match='disagree on fx'):
+        StereoCamera.from_camera_infos(camera_info(), camera_info(fx=600.0, tx=-60.0))
+    with pytest.raises(InputError, match='320x240'):
+        StereoCamera.from_camera_infos(camera_info(), camera_info(tx=-50.0, width=320, height=240))
+    with pytest.raises(InputError, match='camera_info says 640x480'):
+        camera.check_image_size(320, 240)
+
+
+def test_back_projection_of_known_pixels_with_cx_offset():
+    camera = stereo_camera(cx_right=CX - 10.0)
+    disparity = np.full((HEIGHT, WIDTH), np.nan, np.float32)
+    disparity[140, 420] = 60.0  # raw; adjusted by the 10 px cx offset it is 50
+    disparity[300, 100] = 35.0  # adjusted 25 -> Z = 2 m
+    cloud = outputs.point_cloud(outputs.header(0, 0, 'left_optical'), disparity, camera)
+    points = np.frombuffer(cloud.data, np.float32).reshape(HEIGHT, WIDTH, 3)
+    np.testing.assert_allclose(points[140, 420], [100 * 1.0 / FX, -100 * 1.0 / FY, 1.0],
+                               rtol=1e-5)
+    np.testing.assert_allclose(points[300, 100], [-220 * 2.0 / FX, 60 * 2.0 / FY, 2.0], rtol=1e-5)
+    assert np.isnan(points).any(axis=2).sum() == HEIGHT * WIDTH - 2
+    assert (cloud.height, cloud.width, cloud.point_step, cloud.is_dense) == (HEIGHT, WIDTH, 12,
+                                                                             False)
+    assert cloud.header.frame_id == 'left_optical'
+
+
+def test_point_cloud_decimation_depth_limits_and_colour():
+    camera = stereo_camera()
+    disparity = np.full((HEIGHT, WIDTH), 50.0, np.float32)  # Z = 1 m everywhere
+    disparity[:, :WIDTH // 2] = 10.0  # Z = 5 m on the left half
+    rgb = np.zeros((HEIGHT, WIDTH, 3), np.uint8)
+    rgb[...] = (0x12, 0x34, 0x56)
+    cloud = outputs.point_cloud(outputs.header(0, 0, 'f'), disparity, camera, rgb=rgb,
+                                max_depth=3.0, decimation=4)
+    assert (cloud.height, cloud.width, cloud.point_step) == (HEIGHT // 4, WIDTH // 4, 16)
+    assert [f.name for f in cloud.fields] == ['x', 'y', 'z', 'rgb']
+    points = np.frombuffer(cloud.data, np.float32).reshape(HEIGHT // 4, WIDTH // 4, 4)
+    assert np.isnan(points[:, :WIDTH // 8, 2]).all()
+    np.testing.assert_allclose(points[:, WIDTH // 8:, 2], 1.0)
+    np.testing.assert_array_equal(points[..., 3].view(np.uint32), 0x123456)
+    # decimated pixel (row 10, col 100) is image pixel (40, 400)
+    np.testing.assert_allclose(points[10, 100, :2], [(400 - CX) / FX, (40 - CY) / FY], rtol=1e-5)
+
+
+def test_disparity_image_fields_and_invalid_marking():
+    camera = stereo_camera(cx_right=CX - 4.0)
+    disparity = np.full((HEIGHT, WIDTH), np.nan, np.float32)
+    disparity[10:20, 30:50] = 100.0
+    disparity[15, 40] = 300.0  # beyond the search range: invalid
+    msg = outputs.disparity_image(outputs.header(5, 6, 'left_optical'), disparity, camera,
+                                  outputs.DisparityRange(0.0, 192.0))
+    assert (msg.f, msg.t) == (FX, pytest.approx(BASELINE))
+    assert (msg.min_disparity, msg.max_disparity) == (-4.0, 188.0)
+    assert msg.image.encoding == '32FC1' and msg.image.step == WIDTH * 4
+    image = msg.image.data.view(np.float32).reshape(HEIGHT, WIDTH)
+    assert image[12, 33] == 96.0
+    assert image[15, 40] < msg.min_disparity and image[0, 0] < msg.min_disparity
+    roi = msg.valid_window
+    assert (roi.x_offset, roi.y_offset, roi.width, roi.height) == (30, 10, 20, 10)
+
+
+def test_messages_round_trip_through_cdr_and_rclpy():
+    serialization = pytest.importorskip('rclpy.serialization')
+    from sensor_msgs.msg import PointCloud2
+    camera = stereo_camera()
+    disparity = np.full((4, 6), 50.0, np.float32)
+    small = StereoCamera(**{**camera.__dict__, 'width': 6, 'height': 4})
+    cloud = outputs.point_cloud(outputs.header(7, 8, 'cam'), disparity, small)
+    raw = serialize(cloud)
+    assert np.array_equal(deserialize(raw, 'sensor_msgs/msg/PointCloud2').data, cloud.data)
+    received = serialization.deserialize_message(raw, PointCloud2)
+    assert (received.header.stamp.sec, received.header.frame_id) == (7, 'cam')
+    assert bytes(received.data) == cloud.data.tobytes()
+    assert [f.name for f in received.fields] == ['x', 'y', 'z']
+
+
+def test_colour_and_confidence_images():
+    disparity = np.array([[0.0, 96.0, np.nan]], np.float32)
+    colour = outputs.color_image(outputs.header(0, 0, 'f'), disparity,
+                                 outputs.DisparityRange(0.0, 192.0))
+    rgb = colour.data.reshape(1, 3, 3)
+    assert colour.encoding == 'rgb8' and rgb[0, 2].tolist() == [0, 0, 0]
+    assert rgb[0, 0].tolist() != rgb[0, 1].tolist()
+    confidence = outputs.confidence_image(outputs.header(0, 0, 'f'),
+                                          np.array([[0.25, 1.0]], np.float32))
+    assert confidence.data.view(np.float32).tolist() == [0.25, 1.0]
+
+
+def test_image_message_round_trip():
+    image = np.random.default_rng(0).integers(0, 255, (5, 7, 3), dtype=np.uint8)
+    msg = image_message(outputs.header(0, 0, 'f'), image, 'rgb8')
+    np.testing.assert_array_equal(decode_image(deserialize(serialize(msg),
+                                                           'sensor_msgs/msg/Image')), image)

@@ -1,0 +1,149 @@
+"""Builders for every message the pipeline publishes, as rosbags dataclasses.
+
+Disparity convention: the engine returns raw disparity d = xL − xR in pixels, NaN where
+invalid. Published DisparityImages carry d' = d − (cx_left − cx_right), as
+stereo_image_proc does, so that Z = f·T/d' holds for consumers; min_disparity,
+max_disparity and the invalid value are in the same d' units.
+"""
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from .camera_model import StereoCamera
+from .image_codec import image_message
+from .typestore import INFERENCE_INFO, message_class
+
+DELTA_D = 1.0 / 16.0
+"""Disparity step reported in DisparityImage.delta_d.
+
+The network regresses continuous disparity; 1/16 px is stereo_image_proc's sub-pixel step,
+so consumers that derive depth resolution from delta_d behave as they do with it.
+"""
+
+
+def header(stamp_sec: int, stamp_nanosec: int, frame_id: str):
+    """Return a rosbags std_msgs/Header."""
+    time = message_class('builtin_interfaces/msg/Time')(sec=int(stamp_sec),
+                                                         nanosec=int(stamp_nanosec))
+    return message_class('std_msgs/msg/Header')(stamp=time, frame_id=str(frame_id))
+
+
+def copy_header(source):
+    """Copy any header-like object (rclpy or rosbags) into a rosbags Header."""
+    return header(source.stamp.sec, source.stamp.nanosec, source.frame_id)
+
+
+@dataclass(frozen=True)
+class DisparityRange:
+    """Raw disparity search range [minimum, maximum] in pixels (d = xL − xR)."""
+
+    minimum: float
+    maximum: float
+
+
+def adjusted_disparity(disparity: np.ndarray, camera: StereoCamera) -> np.ndarray:
+    """Raw disparity to the published d' = d − (cx_left − cx_right)."""
+    return disparity - np.float32(camera.cx_offset)
+
+
+def valid_window(valid: np.ndarray):
+    """Bounding box of the valid pixels as a RegionOfInterest (all zero when none is valid)."""
+    roi = message_class('sensor_msgs/msg/RegionOfInterest')
+    rows, cols = np.flatnonzero(valid.any(axis=1)), np.flatnonzero(valid.any(axis=0))
+    if rows.size == 0:
+        return roi(x_offset=0, y_offset=0, height=0, width=0, do_rectify=False)
+    return roi(x_offset=int(cols[0]), y_offset=int(rows[0]), height=int(rows[-1] - rows[0] + 1),
+               width=int(cols[-1] - cols[0] + 1), do_rectify=False)
+
+
+def disparity_image(msg_header, disparity: np.ndarray, camera: StereoCamera,
+                    search_range: DisparityRange):
+    """Build the stereo_msgs/DisparityImage for raw disparity `disparity` (NaN = invalid).
+
+    Pixels outside the search range count as invalid too; invalid pixels are written as
+    min_disparity − 1, below the valid range, as the message definition asks.
+    """
+    adjusted = adjusted_disparity(disparity.astype(np.float32, copy=False), camera)
+    min_disparity = search_range.minimum - camera.cx_offset
+    max_disparity = search_range.maximum - camera.cx_offset
+    with np.errstate(invalid='ignore'):
+        valid = (adjusted >= min_disparity) & (adjusted <= max_disparity)
+    image = np.where(valid, adjusted, np.float32(min_disparity - 1.0)).astype(np.float32)
+    return message_class('stereo_msgs/msg/DisparityImage')(
+        header=msg_header, image=image_message(msg_header, image, '32FC1'),
+        f=camera.fx, t=camera.baseline, valid_window=valid_window(valid),
+        min_disparity=float(min_disparity), max_disparity=float(max_disparity),
+        delta_d=DELTA_D)
+
+
+def _point_fields(with_color: bool):
+    field = message_class('sensor_msgs/msg/PointField')
+    names = ('x', 'y', 'z', 'rgb') if with_color else ('x', 'y', 'z')
+    return [field(name=name, offset=4 * index, datatype=field.FLOAT32, count=1)
+            for index, name in enumerate(names)]
+
+
+def point_cloud(msg_header, disparity: np.ndarray, camera: StereoCamera, *,
+                rgb: np.ndarray | None = None, min_depth: float = 0.0,
+                max_depth: float = float('inf'), decimation: int = 1):
+    """Build an organised sensor_msgs/PointCloud2 in the left optical frame.
+
+    The cloud is (H/decimation)×(W/decimation), x right, y down, z forward, in metres if the
+    baseline is. Invalid disparities and depths outside [min_depth, max_depth] are NaN, so
+    is_dense is false. With `rgb` (the left H×W×3 uint8 image) each point gets a packed
+    float32 0x00RRGGBB colour.
+    """
+    channels = 3 if rgb is None else 4
+    cloud = camera.points_from_disparity(adjusted_disparity(disparity, camera), decimation,
+                                         channels)
+    with np.errstate(invalid='ignore'):
+        out_of_range = ~((cloud[..., 2] >= min_depth) & (cloud[..., 2] <= max_depth))
+    cloud[out_of_range, :3] = np.nan
+    rows, cols = cloud.shape[:2]
+    if rgb is not None:
+        # Little-endian bytes of the packed float 0x00RRGGBB are B, G, R, 0.
+        bgr0 = cv2.cvtColor(np.ascontiguousarray(rgb[::decimation, ::decimation]),
+                            cv2.COLOR_RGB2BGRA)
+        bgr0[..., 3] = 0
+        cloud[..., 3] = bgr0.view(np.float32)[..., 0]
+    point_step = 4 * cloud.shape[2]
+    return message_class('sensor_msgs/msg/PointCloud2')(
+        header=msg_header, height=rows, width=cols, fields=_point_fields(rgb is not None),
+        is_bigendian=False, point_step=point_step, row_step=point_step * cols,
+        data=cloud.reshape(-1).view(np.uint8), is_dense=False)
+
+
+def color_image(msg_header, disparity: np.ndarray, search_range: DisparityRange):
+    """Colourise raw disparity (turbo, near = warm) as rgb8 for rqt/rviz; invalid is black."""
+    span = max(search_range.maximum - search_range.minimum, 1e-6)
+    with np.errstate(invalid='ignore'):
+        scaled = np.clip((disparity - search_range.minimum) * (255.0 / span), 0, 255)
+        valid = np.isfinite(disparity) & (disparity >= search_range.minimum) & (
+            disparity <= search_range.maximum)
+    bgr = cv2.applyColorMap(np.nan_to_num(scaled).astype(np.uint8), cv2.COLORMAP_TURBO)
+    rgb = np.where(valid[..., None], bgr[..., ::-1], np.uint8(0))
+    return image_message(msg_header, rgb, 'rgb8')
+
+
+def confidence_image(msg_header, confidence: np.ndarray):
+    """Wrap the engine's [0, 1] confidence as a 32FC1 image."""
+    return image_message(msg_header, confidence.astype(np.float32, copy=False), '32FC1')
+
+
+def inference_info(msg_header, result, *, decode_ms: float, point_cloud_ms: float,
+                   total_ms: float, dropped_frames: int):
+    """Build the StereoInferenceInfo that accompanies one DisparityImage.
+
+    `result` is the engine's StereoResult; its timings_ms['total'] is the inference time.
+    """
+    network_height, network_width = result.network_size
+    return message_class(INFERENCE_INFO)(
+        header=msg_header, network_width=int(network_width), network_height=int(network_height),
+        scale=float(result.scale), iterations=int(result.iterations),
+        pgcp_injections=int(result.pgcp_injections), device=str(result.device),
+        precision=str(result.precision), decode_ms=float(decode_ms),
+        inference_ms=float(result.timings_ms.get('total', 0.0)),
+        point_cloud_ms=float(point_cloud_ms), total_ms=float(total_ms),
+        dropped_frames=int(dropped_frames))

@@ -1,0 +1,1 @@
+"""Training pipeline: synthetic data, augmentation, loss and the DDP-capable training loop."""
