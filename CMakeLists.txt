@@ -14,6 +14,22 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   DEPENDENCIES std_msgs
 )
 
+# scripts/setup.sh keeps its venv inside this source tree, so the numpy include folder that
+# rosidl_generator_py adds as a PUBLIC include lies under the source directory, which CMake
+# refuses in an installed export. That folder matters only while building the extension: keep it
+# for the build and leave it out of the export. (Outside such a venv the loop changes nothing.)
+set(_py_target ${PROJECT_NAME}__rosidl_generator_py)
+get_target_property(_py_includes ${_py_target} INTERFACE_INCLUDE_DIRECTORIES)
+set(_build_only_includes "")
+foreach(_dir IN LISTS _py_includes)
+  string(FIND "${_dir}/" "${CMAKE_SOURCE_DIR}/" _in_source)
+  if(_in_source EQUAL 0)
+    set(_dir "$<BUILD_INTERFACE:${_dir}>")
+  endif()
+  list(APPEND _build_only_includes "${_dir}")
+endforeach()
+set_target_properties(${_py_target} PROPERTIES INTERFACE_INCLUDE_DIRECTORIES "${_build_only_includes}")
+
 # ament_python_install_package() may be called only once per package name and rosidl has used
 # it, so our sources are merged into the same folder with install(DIRECTORY). Install rules run
 # in the order they are declared: our __init__.py replaces the empty generated one.
@@ -42,6 +58,13 @@ endforeach()
 
 install(DIRECTORY config/ DESTINATION share/${PROJECT_NAME}/config FILES_MATCHING PATTERN "*.yaml")
 install(DIRECTORY launch/ DESTINATION share/${PROJECT_NAME}/launch FILES_MATCHING PATTERN "*.py")
+
+if(BUILD_TESTING)
+  # `colcon test` runs the pytest suite of test/ against the install (scripts/setup.sh builds with
+  # BUILD_TESTING=OFF and runs the same suite through scripts/test.sh instead).
+  find_package(ament_cmake_pytest REQUIRED)
+  ament_add_pytest_test(pytest test TIMEOUT 3600 WORKING_DIRECTORY "${CMAKE_CURRENT_SOURCE_DIR}")
+endif()
 
 ament_export_dependencies(rosidl_default_runtime)
 ament_package()

@@ -35,6 +35,7 @@
   <exec_depend>python3-skimage</exec_depend>
   <!-- torch, torchvision, timm and rosbags have no rosdep keys: install them with pip (README). -->
 
+  <test_depend>ament_cmake_pytest</test_depend>
   <test_depend>python3-pytest</test_depend>
 
   <member_of_group>rosidl_interface_packages</member_of_group>

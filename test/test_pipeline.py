@@ -171,3 +171,33 @@ def test_image_message_round_trip():
     msg = image_message(outputs.header(0, 0, 'f'), image, 'rgb8')
     np.testing.assert_array_equal(decode_image(deserialize(serialize(msg),
                                                            'sensor_msgs/msg/Image')), image)
+
+
+def test_inference_info_matches_the_generated_interface():
+    serialization = pytest.importorskip('rclpy.serialization')
+    generated = pytest.importorskip('wave_stereo_ros.msg')
+    import json
+
+    from ament_index_python.packages import get_package_share_directory
+
+    from wave_stereo_ros.inference.result import StereoResult
+    from wave_stereo_ros.pipeline.typestore import INFERENCE_INFO, TYPESTORE
+
+    share = get_package_share_directory('wave_stereo_ros')
+    with open(f'{share}/msg/StereoInferenceInfo.json') as description:
+        rosidl_hash = json.load(description)['type_hashes'][0]['hash_string']
+    assert TYPESTORE.hash_rihs01(INFERENCE_INFO) == rosidl_hash
+
+    result = StereoResult(disparity=np.zeros((2, 2), np.float32),
+                          confidence=np.ones((2, 2), np.float32), network_size=(96, 160),
+                          scale=0.5, iterations=8, pgcp_injections=3, device='cpu',
+                          precision='fp32', timings_ms={'total': 12.5})
+    info = outputs.inference_info(outputs.header(3, 4, 'left'), result, decode_ms=1.5,
+                                  point_cloud_ms=2.5, total_ms=20.0, dropped_frames=7)
+    received = serialization.deserialize_message(serialize(info),
+                                                 generated.StereoInferenceInfo)
+    assert (received.network_width, received.network_height, received.scale) == (160, 96, 0.5)
+    assert (received.iterations, received.pgcp_injections) == (8, 3)
+    assert (received.device, received.precision) == ('cpu', 'fp32')
+    assert (received.inference_ms, received.total_ms, received.dropped_frames) == (12.5, 20.0, 7)
+    assert received.header.stamp.sec == 3

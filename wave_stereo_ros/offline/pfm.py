@@ -49,12 +49,13 @@ def read_pfm(path: PathLike) -> np.ndarray:
         channels = 3 if magic == b"PF" else 1
         dtype = np.dtype("<f4") if scale < 0 else np.dtype(">f4")
         count = width * height * channels
-        data = np.frombuffer(stream.read(count * 4), dtype=dtype)
-    if data.size != count:
+        payload = stream.read(count * 4)
+    if len(payload) != count * 4:
         raise PfmError(
-            f"{path}: PFM payload has {data.size} floats, the header promises {count} "
+            f"{path}: PFM payload has {len(payload)} bytes, the header promises {count} floats "
             f"({width}x{height}x{channels}); the file is truncated."
         )
+    data = np.frombuffer(payload, dtype=dtype)
     shape = (height, width, channels) if channels == 3 else (height, width)
     return np.ascontiguousarray(data.reshape(shape)[::-1]).astype(np.float32)
 

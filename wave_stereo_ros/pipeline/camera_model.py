@@ -93,23 +93,29 @@ class StereoCamera:
                          [0.0, 0.0, fy, 0.0]])
 
     def points_from_disparity(self, adjusted_disparity: np.ndarray, stride: int = 1,
-                              channels: int = 3) -> np.ndarray:
+                              channels: int = 3, min_depth: float = 0.0,
+                              max_depth: float = float('inf')) -> np.ndarray:
         """Reproject every `stride`-th pixel to an (h, w, channels) float32 array, x, y, z first.
 
         x, y, z are in the baseline's unit; extra channels are left for the caller (a point
-        cloud's colour) so the cloud needs no second copy. Pixels with a non-finite or
-        non-positive adjusted disparity come out as NaN.
+        cloud's colour) so the cloud needs no second copy. Pixels with a non-positive or
+        non-finite disparity, or a depth outside [min_depth, max_depth], come out as NaN.
+        With W = Q[3,2]·d', z = Q[2,3]/W and x = (Q[0,0]·u + Q[0,3])/W = (Q[0,0]·u + Q[0,3])·z /
+        Q[2,3] (y likewise): one division serves all three coordinates, and NaN in z carries
+        over to x and y.
         """
-        disparity = np.asarray(adjusted_disparity[::stride, ::stride], dtype=np.float32)
+        disparity = adjusted_disparity[::stride, ::stride]
         rows, cols = disparity.shape
-        q = self.q_matrix.astype(np.float32)
-        u = np.arange(0, cols * stride, stride, dtype=np.float32)
-        v = np.arange(0, rows * stride, stride, dtype=np.float32)
+        q = self.q_matrix
+        u = np.arange(0, cols * stride, stride, dtype=np.float64)
+        v = np.arange(0, rows * stride, stride, dtype=np.float64)
+        x_per_z = ((q[0, 0] * u + q[0, 3]) / q[2, 3]).astype(np.float32)
+        y_per_z = ((q[1, 1] * v + q[1, 3]) / q[2, 3]).astype(np.float32)
         points = np.empty((rows, cols, channels), dtype=np.float32)
+        depth = points[..., 2]
         with np.errstate(divide='ignore', invalid='ignore'):
-            inverse_w = np.reciprocal(q[3, 2] * disparity)
-            np.multiply((q[0, 0] * u + q[0, 3])[None, :], inverse_w, out=points[..., 0])
-            np.multiply((q[1, 1] * v + q[1, 3])[:, None], inverse_w, out=points[..., 1])
-            np.multiply(q[2, 3], inverse_w, out=points[..., 2])
-        points[~(disparity > 0), :3] = np.nan
+            np.divide(np.float32(q[2, 3] / q[3, 2]), disparity, out=depth)
+            depth[~((disparity > 0) & (depth >= min_depth) & (depth <= max_depth))] = np.nan
+        np.multiply(x_per_z[None, :], depth, out=points[..., 0])
+        np.multiply(y_per_z[:, None], depth, out=points[..., 1])
         return points

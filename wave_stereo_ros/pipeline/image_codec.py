@@ -29,8 +29,8 @@ SUPPORTED_ENCODINGS = tuple(_LAYOUTS)
 def decode_image(msg, name: str = 'image') -> np.ndarray:
     """Return the image as contiguous H×W×3 uint8 RGB.
 
-    An unpadded rgb8 image comes back as a read-only view of the message's buffer (no
-    copy); every other layout is converted into a new array.
+    The array is always a new, writable one (never a view of the message's buffer), so
+    callers may hand it to torch.from_numpy or modify it.
 
     Row padding (`step`) and byte order are honoured. 16-bit mono is mapped onto 8 bits by
     value/257 (full range), and mono is replicated to three channels because the network
@@ -64,7 +64,7 @@ def decode_image(msg, name: str = 'image') -> np.ndarray:
     else:
         pixels = rows.reshape(height, width, channels)
     if to_rgb is None:
-        return np.ascontiguousarray(pixels)
+        return pixels.copy()
     return cv2.cvtColor(pixels, to_rgb)
 
 

@@ -95,12 +95,9 @@ def point_cloud(msg_header, disparity: np.ndarray, camera: StereoCamera, *,
     is_dense is false. With `rgb` (the left H×W×3 uint8 image) each point gets a packed
     float32 0x00RRGGBB colour.
     """
-    channels = 3 if rgb is None else 4
-    cloud = camera.points_from_disparity(adjusted_disparity(disparity, camera), decimation,
-                                         channels)
-    with np.errstate(invalid='ignore'):
-        out_of_range = ~((cloud[..., 2] >= min_depth) & (cloud[..., 2] <= max_depth))
-    cloud[out_of_range, :3] = np.nan
+    cloud = camera.points_from_disparity(
+        adjusted_disparity(disparity, camera), decimation, 3 if rgb is None else 4,
+        min_depth, max_depth)
     rows, cols = cloud.shape[:2]
     if rgb is not None:
         # Little-endian bytes of the packed float 0x00RRGGBB are B, G, R, 0.
@@ -117,13 +114,14 @@ def point_cloud(msg_header, disparity: np.ndarray, camera: StereoCamera, *,
 
 def color_image(msg_header, disparity: np.ndarray, search_range: DisparityRange):
     """Colourise raw disparity (turbo, near = warm) as rgb8 for rqt/rviz; invalid is black."""
-    span = max(search_range.maximum - search_range.minimum, 1e-6)
+    low, high = search_range.minimum, search_range.maximum
     with np.errstate(invalid='ignore'):
-        scaled = np.clip((disparity - search_range.minimum) * (255.0 / span), 0, 255)
-        valid = np.isfinite(disparity) & (disparity >= search_range.minimum) & (
-            disparity <= search_range.maximum)
-    bgr = cv2.applyColorMap(np.nan_to_num(scaled).astype(np.uint8), cv2.COLORMAP_TURBO)
-    rgb = np.where(valid[..., None], bgr[..., ::-1], np.uint8(0))
+        valid = (disparity >= low) & (disparity <= high)
+        scaled = np.where(valid, (disparity - low) * np.float32(255.0 / max(high - low, 1e-6)),
+                          np.float32(0.0))
+    bgr = cv2.applyColorMap(scaled.astype(np.uint8), cv2.COLORMAP_TURBO)
+    bgr[~valid] = 0
+    rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
     return image_message(msg_header, rgb, 'rgb8')
 
 

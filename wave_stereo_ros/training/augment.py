@@ -42,10 +42,10 @@ class AugmentConfig:
     def __post_init__(self):
         """Reject crops the network cannot take and inverted ranges."""
         height, width = self.crop_size
-        if height < 32 or width < 32 or height % 32 or width % 32:
+        if height < 32 or width < 32:
             raise ValueError(
-                f"crop_size {self.crop_size} must be multiples of 32 and at least 32x32 "
-                "(the network works at 1/32 resolution internally)"
+                f"crop_size {self.crop_size} must be at least 32x32 (the network works at "
+                "1/32 resolution internally; other sizes are padded to multiples of 32)"
             )
         if self.min_log2_scale > self.max_log2_scale:
             raise ValueError("min_log2_scale must not exceed max_log2_scale")

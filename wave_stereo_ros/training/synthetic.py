@@ -58,11 +58,11 @@ class SyntheticConfig:
     height: int = 192
     width: int = 384
     min_layers: int = 2
-    max_layers: int = 9
+    max_layers: int = 12
     min_disparity_span: float = 8.0
     max_disparity: float = 128.0
     max_slant: float = 0.2
-    textureless_probability: float = 0.15
+    textureless_probability: float = 0.1
     non_lambertian_probability: float = 0.25
 
     def __post_init__(self):
@@ -196,12 +196,13 @@ def _random_outline(rng, height, width) -> Tuple[str, np.ndarray, Tuple, Tuple]:
             (hull[:, 1].min(), hull[:, 1].max()))
 
 
-def _random_appearance(rng, config, textures, layer: Layer, height, width) -> Layer:
+def _random_appearance(rng, config, textures, layer: Layer, height, width,
+                       textureless_probability: float) -> Layer:
     """Attach a texture (or flat colour) and optional view-dependent effects to a layer."""
     layer.colour = rng.uniform(0, 255, size=3).astype(np.float32)
-    if rng.random() >= config.textureless_probability:
+    if rng.random() >= textureless_probability:
         texture = textures[int(rng.integers(len(textures)))]
-        scale = 2.0 ** rng.uniform(-1.5, 0.7)  # texture pixels per image pixel
+        scale = 2.0 ** rng.uniform(-1.0, 0.5)  # texture pixels per image pixel
         angle = rng.uniform(-np.pi, np.pi)
         cos, sin = np.cos(angle) * scale, np.sin(angle) * scale
         offset = rng.uniform(0, 1, size=2) * texture.shape[1::-1]
@@ -228,12 +229,14 @@ def random_scene(rng: np.random.Generator, config: SyntheticConfig,
     identity = np.zeros((2, 3))
     background = Layer(_random_plane(rng, config, *full, floor, floor + 0.3 * (span - floor)),
                        "full", np.zeros(0), None, np.zeros(3, np.float32), identity)
-    layers = [_random_appearance(rng, config, textures, background, height, width)]
+    # The background is always textured: flat patches come from the foreground layers.
+    layers = [_random_appearance(rng, config, textures, background, height, width, 0.0)]
     for _ in range(int(rng.integers(config.min_layers, config.max_layers + 1)) - 1):
         shape, params, x_range, y_range = _random_outline(rng, height, width)
         plane = _random_plane(rng, config, x_range, y_range, floor, span)
         layer = Layer(plane, shape, params, None, np.zeros(3, np.float32), identity)
-        layers.append(_random_appearance(rng, config, textures, layer, height, width))
+        layers.append(_random_appearance(rng, config, textures, layer, height, width,
+                                         config.textureless_probability))
     return layers
 
 

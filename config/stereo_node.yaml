@@ -1,0 +1,27 @@
+# Defaults of stereo_node (wave_stereo_ros); launch/stereo.launch.py passes this file.
+# Every parameter can also be changed at run time, e.g. `ros2 param set /stereo/stereo_node iterations 4`.
+/**:
+  ros__parameters:
+    # Engine. An empty weights path loads the bundled default checkpoint.
+    weights: ""
+    device: "auto"            # auto, cpu, cuda, cuda:N
+    precision: "fp32"         # fp32, fp16, bf16
+    iterations: 8             # 1..32, the paper uses 8
+    max_disparity: 192        # input pixels; above 192 the input is scaled down
+    pgcp_every: 3             # PGCP every K iterations; 0 disables it
+    upsample_mode: "consistency_guided"   # or "standard"
+
+    # Input synchronisation and QoS.
+    approximate_sync: false
+    slop: 0.01                # seconds, approximate sync only
+    queue_size: 10
+    reliable_qos: false       # true for `ros2 bag play`; false = SensorData (best effort)
+
+    # Outputs. Cloud, colour and confidence are only computed while they have subscribers.
+    publish_point_cloud: true
+    point_cloud:
+      use_color: true
+      min_depth: 0.0          # metres
+      max_depth: 100.0        # metres
+      decimation: 1           # keep every N-th row and column
+    confidence_threshold: 0.0 # pixels below it are published as invalid

@@ -1,0 +1,181 @@
+"""The engine: input checks, colour handling, settings, devices, padding and disparity scaling."""
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from wave_stereo_ros.inference import DEFAULT_WEIGHTS, StereoEngine, WeightsError
+from wave_stereo_ros.inference.preprocess import IMAGENET_MEAN, IMAGENET_STD
+from wave_stereo_ros.model import WaveStereo, WaveStereoConfig, fill_deterministic
+from wave_stereo_ros.model.wave_stereo import StereoPrediction
+
+
+@pytest.fixture(scope="module")
+def engine():
+    return StereoEngine.from_model(fill_deterministic(WaveStereo()), device="cpu", iterations=2)
+
+
+def _pair(h=64, w=96, seed=0):
+    rng = np.random.default_rng(seed)
+    left = rng.integers(0, 256, (h, w, 3), dtype=np.uint8)
+    return left, np.roll(left, -3, axis=1)
+
+
+@pytest.mark.parametrize("left, right, message", [
+    (np.zeros((64, 96, 3), np.uint8), np.zeros((64, 80, 3), np.uint8), "differ in size"),
+    (np.zeros((0, 96, 3), np.uint8), np.zeros((0, 96, 3), np.uint8), "empty"),
+    (np.zeros((64, 96, 3), np.float32), np.zeros((64, 96, 3), np.float32), "dtype float32"),
+    (np.zeros((64, 96, 4), np.uint8), np.zeros((64, 96, 4), np.uint8), r"shape \(64, 96, 4\)"),
+    (np.zeros((31, 96, 3), np.uint8), np.zeros((31, 96, 3), np.uint8), "at least 32 px"),
+    ([[0]], [[0]], "numpy array"),
+])
+def test_bad_input_is_a_clear_value_error(engine, left, right, message):
+    with pytest.raises(ValueError, match=message):
+        engine.infer(left, right)
+
+
+def test_bad_color_order(engine):
+    with pytest.raises(ValueError, match="color_order"):
+        engine.infer(*_pair(), color_order="yuv")
+
+
+def test_bgr_and_mono_inputs(engine):
+    left, right = _pair()
+    rgb = engine.infer(left, right)
+    bgr = engine.infer(left[:, :, ::-1], right[:, :, ::-1], color_order="bgr")
+    np.testing.assert_array_equal(rgb.disparity, bgr.disparity)
+    mono = engine.infer(left[:, :, 0], right[:, :, 0])
+    replicated = engine.infer(np.repeat(left[:, :, :1], 3, 2), np.repeat(right[:, :, :1], 3, 2))
+    np.testing.assert_array_equal(mono.disparity, replicated.disparity)
+    assert rgb.disparity.dtype == np.float32 and rgb.disparity.shape == (64, 96)
+    assert rgb.confidence.dtype == np.float32
+    assert np.all((rgb.confidence >= 0) & (rgb.confidence <= 1))
+    assert set(rgb.timings_ms) == {"preprocess", "network", "postprocess", "total"}
+    assert rgb.device == "cpu" and rgb.precision == "fp32"
+
+
+def test_configure_between_frames_without_rebuilding(engine):
+    model = engine._model
+    engine.configure(iterations=4, pgcp_every=0, upsample_mode="standard")
+    try:
+        result = engine.infer(*_pair())
+        assert engine._model is model
+        assert result.iterations == 4 and result.pgcp_injections == 0
+        assert model.config.context_upsample_mode == "standard"
+        with pytest.raises(ValueError, match="iterations"):
+            engine.configure(iterations=0, pgcp_every=2)
+        assert engine.pgcp_every == 0  # a rejected call changes nothing
+        for bad in (dict(max_disparity=-1), dict(pgcp_every=-2), dict(upsample_mode="x"),
+                    dict(max_disparity=float("nan"))):
+            with pytest.raises(ValueError):
+                engine.configure(**bad)
+    finally:
+        engine.configure(iterations=2, pgcp_every=3, upsample_mode="consistency_guided")
+
+
+def test_device_and_precision_errors():
+    model = WaveStereo()
+    if not torch.cuda.is_available():
+        with pytest.raises(ValueError, match="CUDA is not available"):
+            StereoEngine.from_model(model, device="cuda")
+        with pytest.raises(ValueError, match="CUDA is not available"):
+            StereoEngine.from_model(model, device="cuda:1")
+    with pytest.raises(ValueError, match="not supported"):
+        StereoEngine.from_model(model, device="meta")
+    with pytest.raises(ValueError, match="not 'auto'"):
+        StereoEngine.from_model(model, device="gpu0")
+    with pytest.raises(ValueError, match="fp16' needs CUDA"):
+        StereoEngine.from_model(model, device="cpu", precision="fp16")
+    with pytest.raises(ValueError, match="precision must be one of"):
+        StereoEngine.from_model(model, device="cpu", precision="int8")
+    auto = StereoEngine.from_model(model, device="auto")
+    assert auto.device == ("cuda:0" if torch.cuda.is_available() else "cpu")
+
+
+def test_bf16_on_cpu_runs_close_to_fp32():
+    net = fill_deterministic(WaveStereo())
+    left, right = _pair(64, 64, seed=5)
+    fp32 = StereoEngine.from_model(net, device="cpu", iterations=1).infer(left, right)
+    bf16 = StereoEngine.from_model(net, device="cpu", precision="bf16",
+                                   iterations=1).infer(left, right)
+    assert bf16.precision == "bf16"
+    both = ~np.isnan(fp32.disparity) & ~np.isnan(bf16.disparity)
+    assert both.mean() > 0.9
+    assert np.median(np.abs(fp32.disparity - bf16.disparity)[both]) < 2.0
+
+
+def test_refuses_random_weights_unless_allowed():
+    if DEFAULT_WEIGHTS.is_file():
+        pytest.skip("bundled default weights exist")
+    with pytest.raises(WeightsError, match="no weights file.*zeroshot.pth"):
+        StereoEngine(device="cpu")
+    engine = StereoEngine(device="cpu", allow_random_weights=True, iterations=1)
+    assert np.isfinite(engine.infer(*_pair()).disparity).any()
+
+
+class KnownDisparity(torch.nn.Module):
+    """Stand-in network returning a fixed disparity map at whatever size it is given."""
+
+    def __init__(self, values):
+        super().__init__()
+        self.values = values
+        self.seen = []
+        self.config = WaveStereoConfig()
+
+    def forward(self, left, right, iterations):
+        self.seen.append(left.clone())
+        h, w = left.shape[-2:]
+        disp = torch.from_numpy(self.values[:h, :w]).view(1, 1, h, w)
+        prob = torch.full((1, 48, h // 4, w // 4), 1 / 48)
+        return StereoPrediction(disp, [disp], disp, disp[..., ::4, ::4], prob)
+
+
+def _known_map(h, w):
+    ys, xs = np.mgrid[0:h, 0:w].astype(np.float32)
+    return (20 + 0.3 * xs + 0.1 * ys + 5 * np.sin(xs / 7)).astype(np.float32)
+
+
+def _expected_input(rgb):
+    return (rgb.astype(np.float32) / 255 - IMAGENET_MEAN) / IMAGENET_STD
+
+
+def test_padding_is_top_right_replicate_and_cropped_back():
+    stub = KnownDisparity(_known_map(96, 320))
+    engine = StereoEngine.from_model(stub, device="cpu")
+    left, right = _pair(70, 300)
+    result = engine.infer(left, right)
+    seen = stub.seen[-1][0].permute(1, 2, 0).numpy()
+    assert seen.shape == (96, 320, 3)  # 26 rows on top, 20 columns on the right
+    np.testing.assert_allclose(seen[26:, :300], _expected_input(left), atol=1e-6)
+    np.testing.assert_allclose(seen[:26, :300], np.broadcast_to(seen[26:27, :300], (26, 300, 3)))
+    np.testing.assert_allclose(seen[:, 300:], np.broadcast_to(seen[:, 299:300], (96, 20, 3)))
+    np.testing.assert_array_equal(result.disparity, stub.values[26:, :300])
+    assert result.network_size == (70, 300) and result.scale == 1.0
+
+
+def test_max_disparity_above_192_downscales_and_rescales():
+    stub = KnownDisparity(_known_map(256, 256))
+    engine = StereoEngine.from_model(stub, device="cpu", max_disparity=384)
+    left, right = _pair(120, 400)
+    result = engine.infer(left, right)
+    assert result.network_size == (60, 200) and result.scale == pytest.approx(0.5)
+    seen = stub.seen[-1][0].permute(1, 2, 0).numpy()
+    assert seen.shape == (64, 224, 3)
+    area = cv2.resize(left, (200, 60), interpolation=cv2.INTER_AREA)
+    np.testing.assert_allclose(seen[4:, :200], _expected_input(area), atol=1e-6)
+    net_disp = stub.values[4:64, :200]
+    expected = cv2.resize(net_disp, (400, 120), interpolation=cv2.INTER_LINEAR) / 0.5
+    np.testing.assert_allclose(result.disparity, expected, rtol=1e-5, atol=1e-3)
+
+
+def test_max_disparity_below_192_marks_larger_disparities_nan():
+    stub = KnownDisparity(_known_map(64, 96))
+    engine = StereoEngine.from_model(stub, device="cpu", max_disparity=40)
+    result = engine.infer(*_pair(64, 96))
+    beyond = stub.values > 40
+    assert 0 < beyond.mean() < 1
+    assert np.isnan(result.disparity[beyond]).all()
+    np.testing.assert_array_equal(result.disparity[~beyond], stub.values[~beyond])
+    assert (result.confidence[beyond] == 0).all()
+    assert result.network_size == (64, 96) and result.scale == 1.0

@@ -1,0 +1,224 @@
+"""Round trips: synthetic dataset → dataset_to_bag → replay_bag (stub engine) → evaluate.
+
+The stub engine answers the synthetic ground truth plus a known error per row class:
++0.5, −1.5, +2.5, −3.25 px and a hole (NaN), cycling over rows. Ground truth is 60–62.4 px,
+so 3.25 px exceeds both D1 thresholds (3 px and 5 %) in raw d — but not if the 6 px cx
+offset of the Middlebury-like layouts were left in (5 % of 66 is 3.3), which the D1 check
+therefore also guards.
+"""
+
+import json
+
+import numpy as np
+import pytest
+from test_datasets import BUILDERS, HAS_NONOCC, expected_gt, ground_truth, nonocc_mask
+
+from wave_stereo_ros.inference.result import StereoResult
+from wave_stereo_ros.offline import dataset_to_bag, evaluate
+from wave_stereo_ros.offline.bagio import BagError
+from wave_stereo_ros.offline.datasets import FORMATS
+from wave_stereo_ros.offline.replay_bag import ReplayOptions, replay
+
+ROW_ERRORS = (0.5, -1.5, 2.5, -3.25, np.nan)
+
+
+class ErrorPatternEngine:
+    """Deterministic stand-in for StereoEngine: ground truth plus the row-class errors."""
+
+    device = "stub"
+    precision = "fp32"
+
+    def __init__(self):
+        self.calls = 0
+
+    def configure(self, **settings):
+        pass
+
+    def infer(self, left, right, color_order="rgb"):
+        assert color_order == "rgb" and left.dtype == np.uint8 and left.shape == right.shape
+        self.calls += 1
+        height, width = left.shape[:2]
+        prediction = np.nan_to_num(ground_truth(height, width), nan=61.0)
+        prediction += np.array(ROW_ERRORS, np.float32)[np.arange(height) % 5][:, None]
+        return StereoResult(disparity=prediction.astype(np.float32),
+                            confidence=np.full((height, width), 0.5, np.float32),
+                            network_size=(height, width), scale=1.0, iterations=8,
+                            pgcp_injections=2, device=self.device, precision=self.precision,
+                            timings_ms={"total": 1.0})
+
+
+def expected_metrics(gt, mask=None):
+    """Work out the metrics from how many scored pixels fall in each error class."""
+    scored = np.isfinite(gt) if mask is None else np.isfinite(gt) & mask
+    rows = np.arange(gt.shape[0]) % 5
+    n = [int(scored[rows == k].sum()) for k in range(5)]  # pixels per class
+    pixels = sum(n)
+    return {
+        "epe": (0.5 * n[0] + 1.5 * n[1] + 2.5 * n[2] + 3.25 * n[3]) / (pixels - n[4]),
+        "bad1": 100 * (n[1] + n[2] + n[3] + n[4]) / pixels,
+        "bad2": 100 * (n[2] + n[3] + n[4]) / pixels,
+        "bad3": 100 * (n[3] + n[4]) / pixels,
+        "d1": 100 * (n[3] + n[4]) / pixels,
+        "density": 100 * (pixels - n[4]) / pixels,
+    }
+
+
+def test_expected_metrics_for_the_plain_pattern_are_the_round_numbers():
+    # 25 rows × 38 known columns: 190 pixels per class.
+    assert expected_metrics(ground_truth()) == pytest.approx(
+        {"epe": 1.9375, "bad1": 80.0, "bad2": 60.0, "bad3": 40.0, "d1": 40.0, "density": 80.0})
+    assert expected_metrics(ground_truth(), nonocc_mask()) == pytest.approx(
+        {"epe": 1.9375, "bad1": 75.0, "bad2": 50.0, "bad3": 25.0, "d1": 25.0, "density": 100.0})
+
+
+def run_round_trip(format, tmp_path, storage="mcap"):
+    dataset, names = BUILDERS[format](tmp_path / "dataset")
+    input_bag, output_bag = tmp_path / "input_bag", tmp_path / "output_bag"
+    assert dataset_to_bag.main([format, str(dataset), str(input_bag), "--storage", storage]) == 0
+    engine = ErrorPatternEngine()
+    summary = replay(input_bag, output_bag, engine, ReplayOptions(storage=storage))
+    assert (summary.paired, summary.processed, engine.calls) == (len(names),) * 3
+    return dataset, names, output_bag
+
+
+def check_summary(summary, format, frames):
+    expected = expected_metrics(expected_gt(format))
+    assert summary["frames"] == frames and summary["missing_predictions"] == 0
+    for key, value in expected.items():
+        assert summary[key] == pytest.approx(value, abs=1e-9), key
+    if format in HAS_NONOCC:
+        for key, value in expected_metrics(expected_gt(format), nonocc_mask()).items():
+            assert summary["noc"][key] == pytest.approx(value, abs=1e-9), key
+    else:
+        assert "noc" not in summary
+
+
+@pytest.mark.parametrize("format", FORMATS)
+def test_round_trip_metrics_equal_the_constructed_errors(format, tmp_path, capsys):
+    dataset, names, output_bag = run_round_trip(format, tmp_path)
+    out_dir = tmp_path / "from_topic"
+    assert evaluate.main([str(output_bag), "--gt-topic", "/stereo/gt/disparity",
+                          "--output", str(out_dir)]) == 0
+    printed = capsys.readouterr().out
+    assert f"frames: {len(names)}" in printed and "bad3" in printed
+    check_summary(json.loads((out_dir / "summary.json").read_text()), format, len(names))
+
+    files_dir = tmp_path / "from_files"
+    assert evaluate.main([str(output_bag), "--gt-dir", str(dataset), "--format", format,
+                          "--output", str(files_dir)]) == 0
+    summary = json.loads((files_dir / "summary.json").read_text())
+    check_summary(summary, format, len(names))
+
+    rows = (files_dir / "metrics.csv").read_text().splitlines()
+    assert rows[0].startswith("frame,stamp,scene,missing_prediction,epe,bad1,bad2,bad3,d1")
+    assert [row.split(",")[2] for row in rows[1:]] == names
+    pngs = sorted(path.name for path in files_dir.glob("*.png"))
+    assert len(pngs) == 2 * len(names) + 1 and "per_frame_error.png" in pngs
+    assert all((files_dir / name).stat().st_size > 100 for name in pngs)
+
+
+@pytest.mark.parametrize("storage", ["sqlite3", "mcap"])
+def test_both_storages_round_trip(storage, tmp_path):
+    _, names, output_bag = run_round_trip("middlebury", tmp_path, storage)
+    summary = evaluate.evaluate(output_bag, tmp_path / "eval", evaluate.EvaluationOptions(
+        gt_topic="/stereo/gt/disparity"))
+    check_summary(summary, "middlebury", len(names))
+
+
+def test_ground_truth_in_another_bag_and_without_camera_infos(tmp_path):
+    dataset, names = BUILDERS["middlebury"](tmp_path / "dataset")
+    input_bag, output_bag = tmp_path / "input_bag", tmp_path / "output_bag"
+    dataset_to_bag.main(["middlebury", str(dataset), str(input_bag)])
+    replay(input_bag, output_bag, ErrorPatternEngine(), ReplayOptions(copy_inputs=False))
+    options = evaluate.EvaluationOptions(gt_topic="/stereo/gt/disparity")
+    with pytest.raises(BagError, match="topic /stereo/gt/disparity is not in the bag"):
+        evaluate.evaluate(output_bag, tmp_path / "a", options)
+    options.gt_bag = str(input_bag)
+    summary = evaluate.evaluate(output_bag, tmp_path / "b", options)
+    check_summary(summary, "middlebury", len(names))
+
+
+def test_missing_cx_offset_is_explained_and_can_be_given(tmp_path):
+    dataset, _ = BUILDERS["middlebury"](tmp_path / "dataset")
+    input_bag, output_bag = tmp_path / "input_bag", tmp_path / "output_bag"
+    dataset_to_bag.main(["middlebury", str(dataset), str(input_bag)])
+    replay(input_bag, output_bag, ErrorPatternEngine(), ReplayOptions())
+    # Evaluate against the GT topic while pointing the camera_info topics elsewhere.
+    options = evaluate.EvaluationOptions(gt_topic="/stereo/gt/disparity",
+                                         left_info_topic="/none", right_info_topic="/none")
+    with pytest.raises(evaluate.EvaluationError, match="--cx-offset"):
+        evaluate.evaluate(output_bag, tmp_path / "a", options)
+    options.cx_offset = -6.0
+    check_summary(evaluate.evaluate(output_bag, tmp_path / "b", options), "middlebury", 2)
+    options.cx_offset = 0.0  # the wrong offset changes D1 (5 % of 66 px is above 3.25 px)
+    assert evaluate.evaluate(output_bag, tmp_path / "c", options)["d1"] == pytest.approx(20.0)
+
+
+def test_region_of_interest_restricts_scoring(tmp_path):
+    _, _, output_bag = run_round_trip("sceneflow", tmp_path)
+    summary = evaluate.evaluate(output_bag, tmp_path / "roi", evaluate.EvaluationOptions(
+        gt_topic="/stereo/gt/disparity", roi=(10, 0, 20, 4)))  # rows 0-3: no holes
+    assert summary["pixels"] == 2 * 20 * 4
+    assert (summary["density"], summary["bad3"]) == pytest.approx((100.0, 25.0))
+
+
+def test_a_skipped_pair_counts_as_holes(tmp_path):
+    dataset, _ = BUILDERS["kitti2015"](tmp_path / "dataset")
+    input_bag, output_bag = tmp_path / "input_bag", tmp_path / "output_bag"
+    dataset_to_bag.main(["kitti2015", str(dataset), str(input_bag)])
+
+    class FailSecond(ErrorPatternEngine):
+        def infer(self, left, right, color_order="rgb"):
+            if self.calls == 1:
+                self.calls += 1
+                raise RuntimeError("CUDA out of memory")
+            return super().infer(left, right, color_order)
+
+    summary = replay(input_bag, output_bag, FailSecond(), ReplayOptions())
+    assert summary.processed == 1 and sum(summary.skipped.values()) == 1
+    assert "CUDA out of memory" in next(iter(summary.skipped))
+    result = evaluate.evaluate(output_bag, tmp_path / "eval", evaluate.EvaluationOptions(
+        gt_topic="/stereo/gt/disparity"))
+    assert result["frames"] == 2 and result["missing_predictions"] == 1
+    plain = expected_metrics(ground_truth())
+    assert result["density"] == pytest.approx(plain["density"] / 2)
+    assert result["bad1"] == pytest.approx((plain["bad1"] + 100) / 2)
+
+
+def test_32fc1_ground_truth_image_is_raw_disparity(tmp_path):
+    from wave_stereo_ros.offline.bagio import BagWriter, open_reader, read_messages
+    from wave_stereo_ros.pipeline.image_codec import image_message
+    from wave_stereo_ros.pipeline.typestore import deserialize
+
+    _, names, output_bag = run_round_trip("middlebury", tmp_path)
+    with_image = tmp_path / "with_image"
+    reader = open_reader(output_bag)
+    with BagWriter(with_image) as bag:
+        for connection in reader.connections:
+            bag.copy_topic(connection)
+        for connection, log_time, raw in read_messages(reader, reader.connections):
+            bag.write_raw(connection.topic, log_time, raw)
+            if connection.topic == "/stereo/gt/disparity":
+                message = deserialize(raw, connection.msgtype)
+                gt = np.nan_to_num(ground_truth(), nan=0.0)  # 0 = unknown in 32FC1
+                bag.write("/gt/raw", log_time, image_message(message.header, gt, "32FC1"))
+    reader.close()
+    summary = evaluate.evaluate(with_image, tmp_path / "eval",
+                                evaluate.EvaluationOptions(gt_topic="/gt/raw"))
+    check_summary(summary, "middlebury", len(names))
+
+
+def test_evaluate_refuses_ambiguous_or_missing_sources(tmp_path, capsys):
+    _, _, output_bag = run_round_trip("booster", tmp_path)
+    assert evaluate.main([str(output_bag)]) == 1
+    assert "exactly one ground-truth source" in capsys.readouterr().err
+    assert evaluate.main([str(output_bag), "--gt-topic", "/nope"]) == 1
+    assert "topic /nope is not in the bag" in capsys.readouterr().err
+    # The dataset's parent folder: scene names gain a "dataset/" prefix and do not match.
+    assert evaluate.main([str(output_bag), "--gt-dir", str(tmp_path), "--format",
+                          "booster"]) == 1
+    assert "pass the same PATH that dataset_to_bag was given" in capsys.readouterr().err
+    (tmp_path / "empty").mkdir()
+    assert evaluate.main([str(output_bag), "--gt-dir", str(tmp_path / "empty"), "--format",
+                          "booster"]) == 1
+    assert "No booster scenes" in capsys.readouterr().err

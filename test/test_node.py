@@ -1,0 +1,802 @@
+"""stereo_node over real loopback DDS.
+
+The node under test runs in its own rclpy context and executor thread, with an injected
+engine; the test's publisher node (`stereo_source`) and subscriber node (`stereo_sink`) live
+in a second context, so every message crosses DDS between two participants. The engine is a
+deterministic winner-take-all matcher: on the synthetic pair below it recovers the known
+disparity exactly, so the published numbers can be checked against the geometry. One test
+runs the real StereoEngine with random weights, where only shapes and settings matter.
+"""
+
+import threading
+import time
+
+import cv2
+import numpy as np
+import pytest
+import rclpy
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter, parameter_value_to_python
+from rclpy.parameter_client import AsyncParameterClient
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import CameraInfo, Image, PointCloud2
+from stereo_msgs.msg import DisparityImage
+
+from wave_stereo_ros.inference.result import StereoResult
+from wave_stereo_ros.msg import StereoInferenceInfo
+from wave_stereo_ros.ros import stereo_node
+from wave_stereo_ros.ros.stereo_node import StereoNode
+
+HEIGHT, WIDTH = 48, 64
+FX = 100.0
+BASELINE = 0.1
+CX_LEFT, CX_RIGHT, CY = 31.5, 29.5, 23.5  # cx offset 2 px, subtracted from published d
+BAND_DISPARITY = (4, 10)  # raw disparity of the top and bottom half
+MAX_DISPARITY = 16
+TIMEOUT = 20.0
+RELIABLE = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
+
+
+# The scene -------------------------------------------------------------------------------
+
+def synthetic_pair(height=HEIGHT, width=WIDTH, seed=0):
+    """Random texture whose right view is the left shifted by a per-band disparity."""
+    rng = np.random.default_rng(seed)
+    left = rng.integers(0, 256, (height, width, 3), dtype=np.uint8)
+    right = rng.integers(0, 256, (height, width, 3), dtype=np.uint8)
+    truth = np.full((height, width), np.nan, dtype=np.float32)
+    for row in range(height):
+        d = BAND_DISPARITY[0] if row < height // 2 else BAND_DISPARITY[1]
+        right[row, :width - d] = left[row, d:]
+        truth[row, d:] = d
+    return left, right, truth
+
+
+def image_msg(array, stamp, encoding='rgb8', frame_id='left_optical'):
+    msg = Image()
+    msg.header.stamp = stamp
+    msg.header.frame_id = frame_id
+    msg.height, msg.width = array.shape[:2]
+    msg.encoding = encoding
+    msg.step = array.nbytes // array.shape[0]
+    msg.data = array.tobytes()
+    return msg
+
+
+def camera_info(stamp, width=WIDTH, height=HEIGHT, right=False, baseline=BASELINE):
+    msg = CameraInfo()
+    msg.header.stamp = stamp
+    msg.header.frame_id = 'right_optical' if right else 'left_optical'
+    msg.width, msg.height = width, height
+    cx = CX_RIGHT if right else CX_LEFT
+    msg.k = [FX, 0.0, cx, 0.0, FX, CY, 0.0, 0.0, 1.0]
+    msg.r = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
+    msg.p = [FX, 0.0, cx, -FX * baseline if right else 0.0, 0.0, FX, CY, 0.0, 0.0, 0.0, 1.0,
+             0.0]
+    return msg
+
+
+def stereo_set(stamp, left=None, right=None):
+    if left is None:
+        left, right, _ = synthetic_pair()
+    return [image_msg(left, stamp), image_msg(right, stamp, frame_id='right_optical'),
+            camera_info(stamp, left.shape[1], left.shape[0]),
+            camera_info(stamp, left.shape[1], left.shape[0], right=True)]
+
+
+# The engine stand-in --------------------------------------------------------------------
+
+def winner_take_all(left, right, max_disparity):
+    """Integer disparity by 5x1 SAD matching; NaN where no shift matches exactly."""
+    gray_left = left.astype(np.float32).mean(axis=2)
+    gray_right = right.astype(np.float32).mean(axis=2)
+    height, width = gray_left.shape
+    costs = np.full((max_disparity + 1, height, width), np.inf, dtype=np.float32)
+    for d in range(min(max_disparity, width - 1) + 1):
+        difference = np.abs(gray_left[:, d:] - gray_right[:, :width - d])
+        costs[d, :, d:] = cv2.boxFilter(difference, -1, (5, 1), borderType=cv2.BORDER_REPLICATE)
+    best = costs.argmin(axis=0)
+    best_cost = costs.min(axis=0)
+    disparity = np.where(best_cost < 0.5, best.astype(np.float32), np.float32(np.nan))
+    confidence = np.where(np.isfinite(best_cost), np.exp(-best_cost / 8.0), 0.0)
+    return disparity, confidence.astype(np.float32)
+
+
+class StubEngine:
+    """Deterministic StereoEngine stand-in with switches for delay and failure."""
+
+    def __init__(self, weights, device, precision, iterations, max_disparity, pgcp_every,
+                 upsample_mode):
+        self.device = 'stub' if device == 'auto' else device
+        self.precision = precision
+        self.settings = dict(iterations=iterations, max_disparity=max_disparity,
+                             pgcp_every=pgcp_every, upsample_mode=upsample_mode)
+        self.delay_s = 0.0
+        self.error = None
+        self.confidence = None  # a test-chosen confidence map replaces the computed one
+        self.crop_result = False  # misbehave: return results one row short
+        self.frames = 0
+
+    def configure(self, **settings):
+        if settings.get('upsample_mode', 'standard') not in ('standard', 'consistency_guided'):
+            raise ValueError(f"unknown upsample_mode {settings['upsample_mode']!r}")
+        self.settings.update(settings)
+
+    def infer(self, left, right, color_order='rgb'):
+        assert color_order == 'rgb' and left.dtype == np.uint8 and left.shape[2] == 3
+        if self.error is not None:
+            raise self.error
+        time.sleep(self.delay_s)
+        started = time.perf_counter()
+        disparity, confidence = winner_take_all(left, right, self.settings['max_disparity'])
+        if self.confidence is not None:
+            confidence = self.confidence
+        if self.crop_result:
+            disparity, confidence = disparity[1:], confidence[1:]
+        self.frames += 1
+        iterations, every = self.settings['iterations'], self.settings['pgcp_every']
+        return StereoResult(
+            disparity=disparity, confidence=confidence, network_size=left.shape[:2], scale=1.0,
+            iterations=iterations,
+            pgcp_injections=0 if every == 0 else len(range(0, iterations, every)),
+            device=self.device, precision=self.precision,
+            timings_ms={'total': (time.perf_counter() - started) * 1e3 + self.delay_s * 1e3})
+
+
+class StubFactory:
+    """Builds StubEngines like StereoEngine's constructor; refuses the device 'tpu'."""
+
+    def __init__(self):
+        self.engines = []
+
+    def __call__(self, **arguments):
+        if arguments['device'] == 'tpu':
+            raise ValueError("device 'tpu' is not supported; use 'auto', 'cpu' or 'cuda[:N]'")
+        self.engines.append(StubEngine(**arguments))
+        return self.engines[-1]
+
+    @property
+    def current(self):
+        return self.engines[-1]
+
+
+# Harness -------------------------------------------------------------------------------
+
+def wait_until(predicate, timeout=TIMEOUT, what='condition'):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(0.02)
+    raise AssertionError(f'timed out after {timeout} s waiting for {what}')
+
+
+class SpinningContext:
+    """An rclpy context whose nodes an executor spins in a background thread."""
+
+    def __init__(self):
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _spin(self):
+        try:
+            self.executor.spin()
+        except ExternalShutdownException:
+            pass
+
+    def add(self, node):
+        self.executor.add_node(node)
+        return node
+
+    def close(self):
+        nodes = self.executor.get_nodes()
+        self.executor.shutdown()
+        self.thread.join(5.0)
+        for node in nodes:
+            node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+class Sink:
+    """The subscriber node: records every output with its arrival time."""
+
+    TOPICS = {
+        'disparity': DisparityImage,
+        'points2': PointCloud2,
+        'disparity/color': Image,
+        'confidence': Image,
+        'stereo_node/inference_info': StereoInferenceInfo,
+        '/diagnostics': DiagnosticArray,
+    }
+
+    def __init__(self, spinner, namespace):
+        self.node = spinner.add(Node('stereo_sink', context=spinner.context,
+                                     namespace=namespace))
+        self.received = {topic: [] for topic in self.TOPICS}
+        self.lock = threading.Lock()
+        self.subscriptions = {}
+        for topic in self.TOPICS:
+            self.subscribe(topic)
+
+    def subscribe(self, topic):
+        def record(msg, topic=topic):
+            with self.lock:
+                self.received[topic].append((time.time(), msg))
+
+        self.subscriptions[topic] = self.node.create_subscription(
+            self.TOPICS[topic], topic, record, RELIABLE)
+
+    def unsubscribe(self, topic):
+        self.node.destroy_subscription(self.subscriptions.pop(topic))
+
+    def messages(self, topic):
+        with self.lock:
+            return [msg for _, msg in self.received[topic]]
+
+    def stamped(self, topic, stamp):
+        for msg in self.messages(topic):
+            if msg.header.stamp == stamp:
+                return msg
+        return None
+
+    def wait_stamped(self, topic, stamp, timeout=TIMEOUT):
+        return wait_until(lambda: self.stamped(topic, stamp), timeout, f'{topic} at {stamp}')
+
+    def diagnostics(self, predicate=lambda status: True, since=None, timeout=TIMEOUT):
+        """Key/value dict (plus 'level') of the first /diagnostics matching `predicate`.
+
+        Only statuses stamped after `since` (seconds, default now) count.
+        """
+        since = time.time() if since is None else since
+
+        def matching():
+            for msg in self.messages('/diagnostics'):
+                if msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9 <= since:
+                    continue
+                status = msg.status[0]
+                if not status.name.startswith(f'{self.node.get_namespace()}/stereo_node:'):
+                    continue  # another harness's node
+                values = {value.key: value.value for value in status.values}
+                values['level'] = status.level
+                if predicate(values):
+                    return values
+            return None
+
+        return wait_until(matching, timeout, 'matching diagnostics')
+
+
+class Source:
+    """The publisher node: one publisher per input of the stereo node."""
+
+    TOPICS = ('left/image_rect', 'right/image_rect', 'left/camera_info', 'right/camera_info')
+
+    def __init__(self, spinner, namespace):
+        self.node = spinner.add(Node('stereo_source', context=spinner.context,
+                                     namespace=namespace))
+        self.publishers = [
+            self.node.create_publisher(Image if 'image' in topic else CameraInfo, topic,
+                                       QoSProfile(depth=10,
+                                                  reliability=ReliabilityPolicy.RELIABLE))
+            for topic in self.TOPICS]
+        self.sequence = 0
+
+    def stamp(self):
+        """Return a fresh wall-clock stamp, unique per call."""
+        self.sequence += 1
+        sec, nanosec = divmod(time.time_ns() + self.sequence, 10**9)
+        return Time(sec=sec, nanosec=nanosec)
+
+    def publish(self, messages):
+        for publisher, msg in zip(self.publishers, messages):
+            if msg is not None:
+                publisher.publish(msg)
+
+
+class Harness:
+    """stereo_node with a stub engine in one context; source and sink in another.
+
+    Each harness has its own namespace, so two of them never hear each other.
+    """
+
+    def __init__(self, engine_factory=None, namespace='/stub', **parameters):
+        self.factory = engine_factory or StubFactory()
+        self.node_side = SpinningContext()
+        overrides = [Parameter(name, value=value) for name, value in parameters.items()]
+        self.node = self.node_side.add(StereoNode(
+            self.factory, context=self.node_side.context, namespace=namespace,
+            parameter_overrides=overrides))
+        self.test_side = SpinningContext()
+        self.source = Source(self.test_side, namespace)
+        self.sink = Sink(self.test_side, namespace)
+        self.parameters = AsyncParameterClient(self.sink.node, 'stereo_node')
+        self.wait_connected()
+
+    def wait_connected(self):
+        wait_until(lambda: all(p.get_subscription_count() > 0 for p in self.source.publishers),
+                   what='the node to subscribe to every input')
+        wait_until(lambda: all(self.sink.node.count_publishers(topic) > 0
+                               for topic in Sink.TOPICS), what='the node\'s publishers')
+        wait_until(lambda: self.node._disparity_pub.get_subscription_count() > 0
+                   and self.node._cloud_pub.get_subscription_count() > 0,
+                   what='the node to see the sink')
+        assert self.parameters.wait_for_services(TIMEOUT)
+
+    def send(self, left=None, right=None, messages=None):
+        """Publish one set (the synthetic pair by default) and return its stamp."""
+        stamp = self.source.stamp()
+        if messages is None:
+            messages = stereo_set(stamp, left, right)
+        else:
+            messages = messages(stamp)
+        self.source.publish(messages)
+        return stamp
+
+    def frame(self, timeout=TIMEOUT, **kwargs):
+        """Send sets until one comes back (best-effort inputs may lose the first)."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            stamp = self.send(**kwargs)
+            try:
+                return stamp, self.sink.wait_stamped('disparity', stamp, timeout=1.0)
+            except AssertionError:
+                continue
+        raise AssertionError('no disparity came back')
+
+    def set(self, **values):
+        """Set parameters through the node's service; return the SetParametersResults."""
+        future = self.parameters.set_parameters(
+            [Parameter(name, value=value) for name, value in values.items()])
+        wait_until(future.done, what='set_parameters')
+        return future.result().results
+
+    def set_ok(self, **values):
+        results = self.set(**values)
+        assert all(result.successful for result in results), [r.reason for r in results]
+
+    def get(self, name):
+        future = self.parameters.get_parameters([name])
+        wait_until(future.done, what='get_parameters')
+        return parameter_value_to_python(future.result().values[0])
+
+    def close(self):
+        self.test_side.close()
+        self.node_side.close()
+
+
+@pytest.fixture(scope='module')
+def harness():
+    harness = Harness(max_disparity=MAX_DISPARITY)
+    yield harness
+    harness.close()
+
+
+def disparity_array(msg):
+    image = msg.image
+    assert image.encoding == '32FC1'
+    rows = np.frombuffer(bytes(image.data), dtype=np.uint8).reshape(image.height, image.step)
+    return rows[:, :image.width * 4].copy().view(np.float32)
+
+
+def cloud_array(msg):
+    offsets = {field.name: field.offset for field in msg.fields}
+    raw = np.frombuffer(bytes(msg.data), dtype=np.uint8).reshape(msg.height, msg.row_step)
+    floats = raw[:, :msg.width * msg.point_step].copy().view(np.float32)
+    floats = floats.reshape(msg.height, msg.width, msg.point_step // 4)
+    return {name: floats[..., offset // 4] for name, offset in offsets.items()}
+
+
+# Tests ---------------------------------------------------------------------------------
+
+def test_known_pair_gives_disparity_and_cloud_with_the_right_geometry(harness):
+    assert harness.node._inputs.implementation in ('message_filters',
+                                                   'wave_stereo_ros.pipeline.sync')
+    left, right, truth = synthetic_pair()
+    stamp, disparity = harness.frame()
+    assert disparity.header.stamp == stamp
+    assert disparity.header.frame_id == 'left_optical'
+    assert disparity.f == pytest.approx(FX)
+    assert disparity.t == pytest.approx(BASELINE)
+    offset = CX_LEFT - CX_RIGHT
+    assert disparity.min_disparity == pytest.approx(0.0 - offset)
+    assert disparity.max_disparity == pytest.approx(MAX_DISPARITY - offset)
+    assert disparity.delta_d > 0
+    assert (disparity.image.height, disparity.image.width) == (HEIGHT, WIDTH)
+    assert disparity.image.header.stamp == stamp
+
+    values = disparity_array(disparity)
+    valid = np.isfinite(truth)
+    np.testing.assert_allclose(values[valid], truth[valid] - offset)
+    assert np.all(values[~valid] < disparity.min_disparity)
+    window = disparity.valid_window
+    first_valid_column = min(BAND_DISPARITY)
+    assert (window.x_offset, window.y_offset) == (first_valid_column, 0)
+    assert (window.width, window.height) == (WIDTH - first_valid_column, HEIGHT)
+
+    cloud = harness.sink.wait_stamped('points2', stamp)
+    assert cloud.header.frame_id == 'left_optical'
+    assert (cloud.height, cloud.width) == (HEIGHT, WIDTH)
+    assert [field.name for field in cloud.fields] == ['x', 'y', 'z', 'rgb']
+    assert cloud.is_dense is False
+    points = cloud_array(cloud)
+    np.testing.assert_array_equal(np.isnan(points['z']), ~valid)
+    for u, v in ((20, 5), (63, 0), (40, 40), (10, 47)):
+        d = truth[v, u] - offset
+        z = FX * BASELINE / d
+        assert points['z'][v, u] == pytest.approx(z, rel=1e-5)
+        assert points['x'][v, u] == pytest.approx((u - CX_LEFT) * z / FX, rel=1e-5)
+        assert points['y'][v, u] == pytest.approx((v - CY) * z / FX, rel=1e-5)
+        packed = points['rgb'][v, u:u + 1].view(np.uint32)[0]
+        r, g, b = left[v, u]
+        assert packed == (int(r) << 16) | (int(g) << 8) | int(b)
+
+    info = harness.sink.wait_stamped('stereo_node/inference_info', stamp)
+    assert (info.network_height, info.network_width) == (HEIGHT, WIDTH)
+    assert info.iterations == 8 and info.pgcp_injections == 3
+    assert info.device == 'stub' and info.precision == 'fp32'
+    assert info.total_ms >= info.inference_ms > 0
+
+    color = harness.sink.wait_stamped('disparity/color', stamp)
+    assert (color.encoding, color.height, color.width) == ('rgb8', HEIGHT, WIDTH)
+    confidence = harness.sink.wait_stamped('confidence', stamp)
+    assert confidence.encoding == '32FC1'
+    conf = np.frombuffer(bytes(confidence.data), np.float32).reshape(HEIGHT, WIDTH)
+    np.testing.assert_allclose(conf[valid], 1.0)
+
+
+def test_default_qos_is_sensor_data_and_reliable_qos_resubscribes(harness):
+    def input_reliability():
+        infos = harness.source.node.get_subscriptions_info_by_topic('left/image_rect')
+        return {info.qos_profile.reliability for info in infos}
+
+    assert input_reliability() == {ReliabilityPolicy.BEST_EFFORT}
+    for info in harness.sink.node.get_publishers_info_by_topic('disparity'):
+        assert info.qos_profile.reliability == ReliabilityPolicy.RELIABLE
+    harness.set_ok(reliable_qos=True)
+    wait_until(lambda: input_reliability() == {ReliabilityPolicy.RELIABLE},
+               what='reliable subscriptions')
+    harness.frame()
+
+
+def test_out_of_range_and_inconsistent_parameters_are_rejected_and_change_nothing(harness):
+    for name, value, reason in (('iterations', 33, 'out of range'),
+                                ('iterations', 0, 'out of range'),
+                                ('point_cloud.decimation', 0, 'out of range'),
+                                ('confidence_threshold', 1.5, 'out of range'),
+                                ('point_cloud.min_depth', 500.0, 'max_depth'),
+                                ('upsample_mode', 'bicubic', 'upsample_mode'),
+                                ('device', 'tpu', 'tpu'),
+                                ('iterations', 'eight', 'type')):
+        before = harness.get(name)
+        result = harness.set(**{name: value})[0]
+        assert not result.successful, name
+        assert reason in result.reason, result.reason
+        assert harness.get(name) == before
+    assert harness.factory.current.settings['iterations'] == 8
+    assert len(harness.factory.engines) == 1
+
+
+def test_live_iterations_change_applies_to_the_next_frame(harness):
+    stamp, _ = harness.frame()
+    assert harness.sink.wait_stamped('stereo_node/inference_info', stamp).iterations == 8
+    harness.set_ok(iterations=4)
+    assert harness.get('iterations') == 4
+    stamp, _ = harness.frame()
+    info = harness.sink.wait_stamped('stereo_node/inference_info', stamp)
+    assert (info.iterations, info.pgcp_injections) == (4, 2)
+    harness.set_ok(iterations=8)
+
+
+def test_precision_change_builds_a_new_engine(harness):
+    harness.set_ok(precision='bf16')
+    assert len(harness.factory.engines) == 2
+    assert harness.factory.current.settings['max_disparity'] == MAX_DISPARITY
+    stamp, _ = harness.frame()
+    assert harness.sink.wait_stamped('stereo_node/inference_info', stamp).precision == 'bf16'
+
+
+def test_decimation_confidence_threshold_and_depth_limits(harness):
+    harness.set_ok(**{'point_cloud.decimation': 2})
+    stamp, _ = harness.frame()
+    cloud = harness.sink.wait_stamped('points2', stamp)
+    assert (cloud.height, cloud.width) == (HEIGHT // 2, WIDTH // 2)
+    _, _, truth = synthetic_pair()
+    points = cloud_array(cloud)
+    np.testing.assert_array_equal(np.isnan(points['z']), np.isnan(truth[::2, ::2]))
+
+    # Depth 5 m (top band) is beyond max_depth 2 m: only the bottom band (1.25 m) remains.
+    harness.set_ok(**{'point_cloud.max_depth': 2.0, 'point_cloud.use_color': False})
+    stamp, _ = harness.frame()
+    points = cloud_array(harness.sink.wait_stamped('points2', stamp))
+    assert 'rgb' not in points
+    assert np.all(np.isnan(points['z'][:HEIGHT // 4]))
+    assert np.all(np.isfinite(points['z'][HEIGHT // 4:, 5:]))
+
+    # Pixels whose confidence is below the threshold are published as invalid.
+    engine = harness.factory.current
+    engine.confidence = np.ones((HEIGHT, WIDTH), np.float32)
+    engine.confidence[:, 20:40] = 0.3
+    harness.set_ok(confidence_threshold=0.5)
+    try:
+        _, disparity = harness.frame()
+    finally:
+        engine.confidence = None
+    values = disparity_array(disparity)
+    expected = truth - (CX_LEFT - CX_RIGHT)
+    expected[:, 20:40] = np.nan
+    valid = np.isfinite(expected)
+    np.testing.assert_array_equal(values[valid], expected[valid])
+    assert np.all(values[~valid] < disparity.min_disparity)
+    harness.set_ok(confidence_threshold=0.0)
+    harness.set_ok(**{'point_cloud.decimation': 1, 'point_cloud.max_depth': 100.0,
+                      'point_cloud.use_color': True, 'confidence_threshold': 0.0})
+
+
+def test_expensive_outputs_only_with_subscribers_or_when_enabled(harness, monkeypatch):
+    built = {'point_cloud': 0, 'color_image': 0, 'confidence_image': 0}
+    for name in built:
+        original = getattr(stereo_node.outputs, name)
+
+        def counting(*args, _original=original, _name=name, **kwargs):
+            built[_name] += 1
+            return _original(*args, **kwargs)
+
+        monkeypatch.setattr(stereo_node.outputs, name, counting)
+    harness.frame()
+    assert all(count >= 1 for count in built.values()), built
+
+    for topic in ('points2', 'disparity/color', 'confidence'):
+        harness.sink.unsubscribe(topic)
+    node = harness.node
+    wait_until(lambda: node._cloud_pub.get_subscription_count() == 0
+               and node._color_pub.get_subscription_count() == 0
+               and node._confidence_pub.get_subscription_count() == 0,
+               what='the node to see the unsubscriptions')
+    built.update({name: 0 for name in built})
+    harness.frame()
+    assert built == {'point_cloud': 0, 'color_image': 0, 'confidence_image': 0}
+
+    harness.sink.subscribe('points2')
+    wait_until(lambda: node._cloud_pub.get_subscription_count() > 0, what='resubscription')
+    harness.set_ok(publish_point_cloud=False)
+    stamp, _ = harness.frame()
+    time.sleep(0.3)
+    assert harness.sink.stamped('points2', stamp) is None
+    assert built['point_cloud'] == 0
+    harness.set_ok(publish_point_cloud=True)
+    stamp, _ = harness.frame()
+    harness.sink.wait_stamped('points2', stamp)
+    for topic in ('disparity/color', 'confidence'):
+        harness.sink.subscribe(topic)
+
+
+def bad_encoding(stamp):
+    left, right, _ = synthetic_pair()
+    messages = stereo_set(stamp, left, right)
+    for msg in messages[:2]:
+        msg.encoding = 'yuv422'
+    return messages
+
+
+def truncated_data(stamp):
+    messages = stereo_set(stamp)
+    messages[1].data = bytes(messages[1].data)[:-10]
+    return messages
+
+
+def size_mismatch(stamp):
+    left, right, _ = synthetic_pair()
+    messages = stereo_set(stamp, left, right)
+    messages[1] = image_msg(np.ascontiguousarray(right[:, :-8]), stamp)
+    return messages
+
+
+def encoding_mismatch(stamp):
+    left, right, _ = synthetic_pair()
+    messages = stereo_set(stamp, left, right)
+    messages[1] = image_msg(np.ascontiguousarray(right[..., ::-1]), stamp, encoding='bgr8')
+    return messages
+
+
+def info_size_mismatch(stamp):
+    messages = stereo_set(stamp)
+    messages[2] = camera_info(stamp, WIDTH * 2, HEIGHT * 2)
+    messages[3] = camera_info(stamp, WIDTH * 2, HEIGHT * 2, right=True)
+    return messages
+
+
+def zero_projection(stamp):
+    messages = stereo_set(stamp)
+    messages[3].p = [0.0] * 12
+    return messages
+
+
+def negative_baseline(stamp):
+    messages = stereo_set(stamp)
+    messages[3] = camera_info(stamp, right=True, baseline=-BASELINE)
+    return messages
+
+
+@pytest.mark.parametrize('make, text', [
+    (bad_encoding, 'unsupported encoding'),
+    (truncated_data, 'step × height'),
+    (size_mismatch, 'left image is 64x48 but right is 56x48'),
+    (encoding_mismatch, "'rgb8' but right is 'bgr8'"),
+    (info_size_mismatch, 'camera_info says 128x96'),
+    (zero_projection, 'all-zero P'),
+    (negative_baseline, 'non-positive baseline'),
+])
+def test_malformed_input_is_skipped_and_the_node_keeps_answering(harness, make, text):
+    skipped_before = harness.node._stats.skipped
+    sent_at = time.time()
+    bad = harness.send(messages=make)
+    status = harness.sink.diagnostics(
+        lambda values: int(values['skipped_frames']) > skipped_before, since=sent_at)
+    assert int(status['skipped_frames']) == skipped_before + 1
+    assert text in status['last_error'], status['last_error']
+    assert status['level'] == DiagnosticStatus.WARN  # while the error is recent
+    harness.frame()
+    assert harness.sink.stamped('disparity', bad) is None
+
+
+def test_engine_errors_such_as_cuda_out_of_memory_skip_the_frame(harness):
+    torch = pytest.importorskip('torch')
+    engine = harness.factory.current
+    engine.error = torch.cuda.OutOfMemoryError('CUDA out of memory. Tried to allocate 2.00 GiB')
+    sent_at = time.time()
+    bad = harness.send()
+    status = harness.sink.diagnostics(
+        lambda values: 'OutOfMemoryError' in values['last_error'], since=sent_at)
+    assert 'CUDA out of memory' in status['last_error']
+    engine.error = None
+    harness.frame()
+    assert harness.sink.stamped('disparity', bad) is None
+
+
+def test_engine_result_of_the_wrong_size_is_skipped(harness):
+    engine = harness.factory.current
+    engine.crop_result = True
+    sent_at = time.time()
+    try:
+        bad = harness.send()
+        status = harness.sink.diagnostics(
+            lambda values: 'engine returned' in values['last_error'], since=sent_at)
+    finally:
+        engine.crop_result = False
+    assert '(47, 64) disparity for a (48, 64) image' in status['last_error']
+    harness.frame()
+    assert harness.sink.stamped('disparity', bad) is None
+
+
+def test_resolution_change_mid_stream_is_followed(harness):
+    left, right, truth = synthetic_pair(32, 40, seed=3)
+    _, disparity = harness.frame(left=left, right=right)
+    assert (disparity.image.height, disparity.image.width) == (32, 40)
+    values = disparity_array(disparity)
+    valid = np.isfinite(truth)
+    np.testing.assert_allclose(values[valid], truth[valid] - (CX_LEFT - CX_RIGHT))
+    stamp, disparity = harness.frame()
+    assert (disparity.image.height, disparity.image.width) == (HEIGHT, WIDTH)
+    cloud = harness.sink.wait_stamped('points2', stamp)
+    assert (cloud.height, cloud.width) == (HEIGHT, WIDTH)
+
+
+def test_exact_sync_with_stamps_that_never_match_publishes_nothing(harness):
+    def skewed(stamp):
+        messages = stereo_set(stamp)
+        messages[1].header.stamp = Time(sec=stamp.sec + 1, nanosec=stamp.nanosec)
+        return messages
+
+    unpaired = harness.node._inputs.unpaired_messages()
+    processed = harness.node._stats.processed
+    stamps = []
+    for _ in range(15):
+        stamps.append(harness.send(messages=skewed))
+        time.sleep(0.01)
+    time.sleep(0.5)
+    assert all(harness.sink.stamped('disparity', stamp) is None for stamp in stamps)
+    assert harness.node._stats.processed == processed
+    if unpaired is not None:  # our synchroniser also reports what it threw away
+        # 15 never-matching messages per input against queues of 10: 5 per input pushed out.
+        status = harness.sink.diagnostics()
+        assert int(status['unpaired_messages']) >= unpaired + 4 * 5
+    harness.frame()
+
+
+def test_approximate_sync_pairs_within_slop_only(harness):
+    def jittered(offset_ns):
+        def build(stamp):
+            messages = stereo_set(stamp)
+            for index, msg in enumerate(messages):
+                sec, nanosec = divmod(stamp.sec * 10**9 + stamp.nanosec + index * offset_ns,
+                                      10**9)
+                msg.header.stamp = Time(sec=sec, nanosec=nanosec)
+            return messages
+        return build
+
+    harness.set_ok(approximate_sync=True, slop=0.01)
+    harness.wait_connected()
+    stamp, disparity = harness.frame(messages=jittered(2_000_000))  # spread 6 ms < 10 ms
+    assert disparity.header.stamp == stamp  # the left image's stamp
+    processed = harness.node._stats.processed
+    stamps = []
+    for _ in range(5):  # inputs 25 ms apart, sets 100 ms apart: no 4 stamps within 10 ms
+        stamps.append(harness.send(messages=jittered(25_000_000)))
+        time.sleep(0.1)
+    time.sleep(0.5)
+    assert all(harness.sink.stamped('disparity', stamp) is None for stamp in stamps)
+    assert harness.node._stats.processed == processed
+    harness.set_ok(approximate_sync=False)
+    harness.wait_connected()
+    harness.frame()
+
+
+def test_overload_drops_stale_sets_keeps_latency_bounded_and_reports_drops(harness):
+    harness.set_ok(reliable_qos=True)
+    harness.wait_connected()
+    harness.frame()
+    engine = harness.factory.current
+    engine.delay_s = 0.15
+    dropped_before = harness.node.dropped_frames
+    processed_before = harness.node._stats.processed
+    stamps = []
+    try:
+        for _ in range(30):  # 100 Hz against ~6 Hz of inference
+            stamps.append(harness.send())
+            time.sleep(0.01)
+        harness.sink.wait_stamped('stereo_node/inference_info', stamps[-1])
+    finally:
+        engine.delay_s = 0.0
+    node = harness.node
+    wait_until(lambda: (node._stats.processed - processed_before)
+               + (node.dropped_frames - dropped_before) == len(stamps),
+               timeout=5.0, what='every set to be either processed or dropped')
+    processed = node._stats.processed - processed_before
+    dropped = node.dropped_frames - dropped_before
+    assert dropped >= len(stamps) // 2
+    arrivals = {}
+    with harness.sink.lock:
+        for arrived, msg in harness.sink.received['disparity']:
+            arrivals[(msg.header.stamp.sec, msg.header.stamp.nanosec)] = arrived
+    latencies = [arrivals[(s.sec, s.nanosec)] - (s.sec + s.nanosec * 1e-9)
+                 for s in stamps if (s.sec, s.nanosec) in arrivals]
+    assert len(latencies) == processed
+    # A queue would make the last set wait ~30 x 0.15 s; the slot keeps it near 2 x 0.15 s.
+    assert max(latencies) < 1.5, latencies
+    info = harness.sink.wait_stamped('stereo_node/inference_info', stamps[-1])
+    assert info.dropped_frames == harness.node.dropped_frames
+    status = harness.sink.diagnostics()
+    assert int(status['dropped_frames']) == harness.node.dropped_frames
+    assert float(status['latency_p99_ms']) < 1500.0
+    assert float(status['rate_hz']) > 0.0
+    assert status['device'] == 'stub'
+
+
+def test_real_engine_with_random_weights_runs_in_the_node():
+    inference = pytest.importorskip('wave_stereo_ros.inference')
+    if not hasattr(inference, 'StereoEngine'):
+        pytest.fail('wave_stereo_ros.inference.StereoEngine is missing')
+
+    def random_engine(**arguments):
+        return inference.StereoEngine(**arguments, allow_random_weights=True)
+
+    harness = Harness(random_engine, namespace='/real', device='cpu', iterations=2,
+                      max_disparity=64)
+    try:
+        left, right, _ = synthetic_pair(64, 96)
+        stamp, disparity = harness.frame(left=left, right=right, timeout=60.0)
+        assert (disparity.image.height, disparity.image.width) == (64, 96)
+        info = harness.sink.wait_stamped('stereo_node/inference_info', stamp)
+        assert (info.iterations, info.device, info.precision) == (2, 'cpu', 'fp32')
+        assert (info.network_height, info.network_width) == (64, 96)
+        harness.set_ok(iterations=1)
+        stamp, _ = harness.frame(left=left, right=right, timeout=60.0)
+        assert harness.sink.wait_stamped('stereo_node/inference_info', stamp).iterations == 1
+    finally:
+        harness.close()

@@ -1,0 +1,333 @@
+"""replay_bag: every pair processed and written, counts reported, bags readable everywhere.
+
+Read-back goes through rosbags and through ``rclpy.serialization.deserialize_message`` into
+the real generated message classes; type hashes are checked against the ones rosidl wrote
+into the installed ``share/<package>/msg/*.json`` files, which is what ``ros2 bag`` compares.
+"""
+
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from rclpy.serialization import deserialize_message
+from sensor_msgs.msg import CameraInfo, Image, PointCloud2
+from std_msgs.msg import String
+from stereo_msgs.msg import DisparityImage
+from test_datasets import CX_LEFT, CX_RIGHT, HEIGHT, WIDTH, texture
+from test_evaluate import ErrorPatternEngine
+
+from wave_stereo_ros.msg import StereoInferenceInfo
+from wave_stereo_ros.offline import replay_bag
+from wave_stereo_ros.offline.bagio import BagError, BagWriter, open_reader, read_messages
+from wave_stereo_ros.offline.dataset_to_bag import camera_info, write_sample
+from wave_stereo_ros.offline.datasets._common import finish_sample
+from wave_stereo_ros.offline.replay_bag import ReplayOptions, replay
+from wave_stereo_ros.pipeline.image_codec import image_message
+from wave_stereo_ros.pipeline.outputs import header
+from wave_stereo_ros.pipeline.typestore import deserialize
+
+REPO = Path(__file__).resolve().parents[1]
+START_NS = 1_700_000_000 * 10**9
+PERIOD_NS = 100_000_000
+OUTPUTS = {"/stereo/disparity": DisparityImage, "/stereo/points2": PointCloud2,
+           "/stereo/confidence": Image,
+           "/stereo/stereo_node/inference_info": StereoInferenceInfo}
+INPUTS = {"/stereo/left/image_rect": Image, "/stereo/right/image_rect": Image,
+          "/stereo/left/camera_info": CameraInfo, "/stereo/right/camera_info": CameraInfo,
+          "/stereo/gt/scene": String}
+
+
+def sample(index):
+    return finish_sample(f"frame{index}", texture(2 * index), texture(2 * index + 1), None, None,
+                         500.0, 0.12, CX_LEFT, CX_RIGHT, 12.5)
+
+
+def write_input_bag(path, frames, storage="mcap", storage_extra=None):
+    """Write ``frames`` pairs at 10 Hz as dataset_to_bag does; ``storage_extra(bag)`` adds more."""
+    with BagWriter(path, storage) as bag:
+        for index in range(frames):
+            write_sample(bag, sample(index), START_NS + index * PERIOD_NS)
+        if storage_extra:
+            storage_extra(bag)
+    return path
+
+
+def read_bag(path):
+    """Every message of a bag as {topic: [(log time, raw), ...]}, plus its connections."""
+    reader = open_reader(path)
+    messages = {}
+    for connection, log_time, raw in read_messages(reader, reader.connections):
+        messages.setdefault(connection.topic, []).append((log_time, bytes(raw)))
+    connections = {c.topic: c for c in reader.connections}
+    reader.close()
+    return messages, connections
+
+
+@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+def test_every_pair_is_processed_and_written_with_the_input_stamps(tmp_path, storage):
+    input_bag = write_input_bag(tmp_path / "in", 7, storage)
+    engine = ErrorPatternEngine()
+    summary = replay(input_bag, tmp_path / "out", engine, ReplayOptions(storage=storage))
+    assert (summary.paired, summary.processed, engine.calls) == (7, 7, 7)
+    assert not summary.skipped and not any(summary.unpaired.values())
+    assert summary.messages_read == {topic: 7 for topic in list(INPUTS)[:4]}
+    messages, connections = read_bag(tmp_path / "out")
+    stamps = [START_NS + i * PERIOD_NS for i in range(7)]
+    for topic in list(OUTPUTS) + list(INPUTS):
+        assert [log_time for log_time, _ in messages[topic]] == stamps, topic
+    for log_time, raw in messages["/stereo/disparity"]:
+        message = deserialize(raw, "stereo_msgs/msg/DisparityImage")
+        assert message.header.stamp.sec * 10**9 + message.header.stamp.nanosec == log_time
+        assert message.header.frame_id == "stereo_left_optical_frame"
+    assert summary.output_counts["/stereo/disparity"] == 7
+    report = summary.report(tmp_path / "out")
+    assert "pairs: read 7, paired 7, processed 7, skipped 0" in report
+    assert "latency per pair: p50" in report
+
+
+def test_output_bag_reads_back_into_rclpy_classes_with_ros2_bag_metadata(tmp_path):
+    input_bag = write_input_bag(tmp_path / "in", 2)
+    replay(input_bag, tmp_path / "out", ErrorPatternEngine(), ReplayOptions(color=True))
+    messages, connections = read_bag(tmp_path / "out")
+    for topic, cls in {**OUTPUTS, **INPUTS, "/stereo/disparity/color": Image}.items():
+        for _, raw in messages[topic]:
+            message = deserialize_message(raw, cls)
+            assert isinstance(message, cls)
+    disparity = deserialize_message(messages["/stereo/disparity"][0][1], DisparityImage)
+    assert (disparity.f, disparity.t) == pytest.approx((500.0, 0.12))
+    assert disparity.image.encoding == "32FC1" and disparity.image.width == WIDTH
+    values = np.frombuffer(bytes(disparity.image.data), np.float32).reshape(HEIGHT, WIDTH)
+    engine_answer = ErrorPatternEngine().infer(texture(0), texture(1)).disparity
+    shifted = engine_answer - (CX_LEFT - CX_RIGHT)  # d' = d − (cx_l − cx_r)
+    valid = np.isfinite(engine_answer)
+    np.testing.assert_allclose(values[valid], shifted[valid], rtol=1e-6)
+    assert np.all(values[~valid] < disparity.min_disparity)
+    cloud = deserialize_message(messages["/stereo/points2"][0][1], PointCloud2)
+    assert (cloud.height, cloud.width) == (HEIGHT, WIDTH)
+    assert [f.name for f in cloud.fields] == ["x", "y", "z", "rgb"]
+    info = deserialize_message(messages["/stereo/stereo_node/inference_info"][0][1],
+                               StereoInferenceInfo)
+    assert (info.device, info.precision, info.iterations, info.pgcp_injections) == (
+        "stub", "fp32", 8, 2)
+
+    metadata = yaml.safe_load((tmp_path / "out" / "metadata.yaml").read_text())
+    info = metadata["rosbag2_bagfile_information"]
+    assert info["version"] == 9
+    hashes = {t["topic_metadata"]["name"]: t["topic_metadata"]["type_description_hash"]
+              for t in info["topics_with_message_count"]}
+    for topic, cls in {**OUTPUTS, **INPUTS}.items():
+        json_file = rosidl_description(cls.__module__.split(".")[0], cls.__name__)
+        expected = json.loads(json_file.read_text())["type_hashes"][0]["hash_string"]
+        assert hashes[topic] == expected == connections[topic].digest, topic
+
+
+def rosidl_description(package, name):
+    """Locate the type description rosidl generated for package/msg/name (ament index)."""
+    from ament_index_python.packages import get_package_share_directory
+
+    return Path(get_package_share_directory(package)) / "msg" / f"{name}.json"
+
+
+def test_topics_of_types_unknown_to_us_are_copied_with_their_own_definition(tmp_path):
+    from rosbags.rosbag2 import Writer
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    store.register(get_types_from_msg("uint32 count\nstring note", "my_pkg/msg/Blob"))
+    source = write_input_bag(tmp_path / "plain", 1)
+    with_custom = tmp_path / "in"
+    reader = open_reader(source)
+    writer = Writer(with_custom, version=9)
+    writer.open()
+    copies = {c.id: writer.add_connection(c.topic, c.msgtype, msgdef=c.msgdef.data,
+                                          rihs01=c.digest) for c in reader.connections}
+    blob = writer.add_connection("/robot/blob", "my_pkg/msg/Blob", typestore=store)
+    for connection, log_time, raw in read_messages(reader, reader.connections):
+        writer.write(copies[connection.id], log_time, raw)
+    raw_blob = store.serialize_cdr(store.types["my_pkg/msg/Blob"](count=7, note="hi"),
+                                   "my_pkg/msg/Blob")
+    writer.write(blob, START_NS, raw_blob)
+    writer.close()
+    reader.close()
+
+    summary = replay(with_custom, tmp_path / "out", ErrorPatternEngine(), ReplayOptions())
+    assert summary.processed == 1
+    messages, connections = read_bag(tmp_path / "out")
+    assert messages["/robot/blob"] == [(START_NS, bytes(raw_blob))]
+    assert connections["/robot/blob"].digest == store.hash_rihs01("my_pkg/msg/Blob")
+    assert "uint32 count" in connections["/robot/blob"].msgdef.data
+
+
+def test_unpaired_and_inconsistent_inputs_are_counted_with_reasons(tmp_path):
+    def extras(bag):
+        lonely = START_NS + 50 * PERIOD_NS  # a left image nobody pairs with
+        bag.write("/stereo/left/image_rect", lonely,
+                  image_message(header(lonely // 10**9, lonely % 10**9, "l"), texture(5), "rgb8"))
+        bad = START_NS + 60 * PERIOD_NS  # a set whose camera_info has the wrong width
+        sec, nsec = divmod(bad, 10**9)
+        hl, hr = header(sec, nsec, "l"), header(sec, nsec, "r")
+        wide = finish_sample("wide", texture(1, width=WIDTH + 2), texture(2, width=WIDTH + 2),
+                             None, None, 500.0, 0.12, CX_LEFT, CX_RIGHT, 12.5)
+        bag.write("/stereo/left/image_rect", bad, image_message(hl, texture(3), "rgb8"))
+        bag.write("/stereo/right/image_rect", bad, image_message(hr, texture(4), "rgb8"))
+        bag.write("/stereo/left/camera_info", bad, camera_info(hl, wide, right=False))
+        bag.write("/stereo/right/camera_info", bad, camera_info(hr, wide, right=True))
+
+    input_bag = write_input_bag(tmp_path / "in", 3, storage_extra=extras)
+    summary = replay(input_bag, tmp_path / "out", ErrorPatternEngine(), ReplayOptions())
+    assert (summary.paired, summary.processed) == (4, 3)
+    assert summary.unpaired["/stereo/left/image_rect"] == 1
+    assert sum(summary.unpaired.values()) == 1
+    (reason, count), = summary.skipped.items()
+    assert count == 1 and f"camera_info says {WIDTH + 2}x{HEIGHT}" in reason
+    report = summary.report(tmp_path / "out")
+    assert "unpaired messages: /stereo/left/image_rect 1" in report
+    assert "skipped 1: image is" in report
+
+
+def test_approximate_pairing_with_slop(tmp_path):
+    def right_late(bag):
+        for index in range(4):
+            stamp = START_NS + 500 * PERIOD_NS + index * PERIOD_NS
+            late = stamp + 3_000_000  # right image and info 3 ms after the left
+            for topic, at, frame in (("left", stamp, "l"), ("right", late, "r")):
+                h = header(at // 10**9, at % 10**9, frame)
+                bag.write(f"/stereo/{topic}/image_rect", at,
+                          image_message(h, texture(index), "rgb8"))
+                bag.write(f"/stereo/{topic}/camera_info", at,
+                          camera_info(h, sample(0), right=topic == "right"))
+
+    input_bag = write_input_bag(tmp_path / "in", 0, storage_extra=right_late)
+    exact = replay(input_bag, tmp_path / "exact", ErrorPatternEngine(), ReplayOptions())
+    assert exact.paired == 0 and sum(exact.unpaired.values()) == 16
+    approximate = replay(input_bag, tmp_path / "approx", ErrorPatternEngine(),
+                         ReplayOptions(approximate=True, slop=0.01))
+    assert (approximate.paired, approximate.processed) == (4, 4)
+    assert not any(approximate.unpaired.values())
+    messages, _ = read_bag(tmp_path / "approx")
+    stamps = [deserialize(raw, "stereo_msgs/msg/DisparityImage").header.stamp.nanosec
+              for _, raw in messages["/stereo/disparity"]]
+    assert len(stamps) == 4 and all(s % PERIOD_NS == 0 for s in stamps)  # the left's stamp
+
+
+def test_interrupt_mid_run_leaves_a_closed_readable_bag(tmp_path):
+    class InterruptThird(ErrorPatternEngine):
+        def infer(self, left, right, color_order="rgb"):
+            if self.calls == 2:
+                raise KeyboardInterrupt
+            return super().infer(left, right, color_order)
+
+    input_bag = write_input_bag(tmp_path / "in", 6)
+    summary = replay(input_bag, tmp_path / "out", InterruptThird(), ReplayOptions())
+    assert summary.interrupted and summary.processed == 2
+    assert "interrupted; 2 pairs written" in summary.report(tmp_path / "out")
+    messages, _ = read_bag(tmp_path / "out")
+    assert len(messages["/stereo/disparity"]) == 2
+    for _, raw in messages["/stereo/disparity"]:
+        deserialize_message(raw, DisparityImage)
+
+
+def test_a_corrupt_message_mid_run_stops_with_a_valid_bag_and_says_so(tmp_path, capsys,
+                                                                     monkeypatch):
+    def garbage(bag):
+        stamp = START_NS + 99 * PERIOD_NS
+        bag.write_raw("/stereo/left/image_rect", stamp, b"\x00\x01\x00\x00\x07")
+
+    input_bag = write_input_bag(tmp_path / "in", 3, storage_extra=garbage)
+    monkeypatch.setattr(replay_bag, "build_engine", lambda args: ErrorPatternEngine())
+    assert replay_bag.main([str(input_bag), str(tmp_path / "out")]) == 1
+    out = capsys.readouterr().out
+    assert "stopped by an error: message on /stereo/left/image_rect does not decode" in out
+    assert "3 pairs written" in out and "(bag closed and valid)" in out
+    messages, _ = read_bag(tmp_path / "out")
+    assert len(messages["/stereo/disparity"]) == 3
+
+
+CHILD = """
+import sys, time
+from test_evaluate import ErrorPatternEngine
+from wave_stereo_ros.offline import replay_bag
+
+class Slow(ErrorPatternEngine):
+    def infer(self, left, right, color_order="rgb"):
+        print("inferring", self.calls, flush=True)
+        time.sleep(0.3)
+        return super().infer(left, right, color_order)
+
+replay_bag.build_engine = lambda args: Slow()
+sys.exit(replay_bag.main(sys.argv[1:]))
+"""
+
+
+def test_ctrl_c_on_the_command_line_closes_the_bag_and_says_how_many(tmp_path, spawn):
+    input_bag = write_input_bag(tmp_path / "in", 40)
+    env = {"PYTHONPATH": os.pathsep.join([str(REPO / "test"), os.environ.get("PYTHONPATH", "")])}
+    child = spawn([sys.executable, "-c", CHILD, str(input_bag), str(tmp_path / "out")],
+                  env=env, cwd=REPO)
+    deadline = time.monotonic() + 60
+    while "inferring 3" not in child.output():
+        assert time.monotonic() < deadline and child.process.poll() is None, child.output()
+        time.sleep(0.05)
+    os.killpg(child.process.pid, 2)  # SIGINT, as Ctrl-C sends it to the foreground group
+    assert child.wait(30) == 130
+    output = child.output()
+    written = int(output.split("interrupted; ")[1].split(" pairs written")[0])
+    assert 3 <= written < 40, output
+    assert "(bag closed and valid)" in output
+    messages, _ = read_bag(tmp_path / "out")
+    assert len(messages["/stereo/disparity"]) == written
+
+
+def test_missing_topic_wrong_type_and_corrupt_bag_fail_clearly(tmp_path, capsys):
+    input_bag = write_input_bag(tmp_path / "in", 1)
+    with pytest.raises(BagError, match="topic /cam/left is not in the bag; it has: .*"
+                                       "/stereo/left/image_rect"):
+        replay(input_bag, tmp_path / "a", ErrorPatternEngine(),
+               ReplayOptions(left_topic="/cam/left"))
+    with pytest.raises(BagError, match="has type sensor_msgs/msg/CameraInfo, expected "
+                                       "sensor_msgs/msg/Image"):
+        replay(input_bag, tmp_path / "b", ErrorPatternEngine(),
+               ReplayOptions(left_topic="/stereo/left/camera_info"))
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+
+    with pytest.raises(BagError, match="no such bag"):
+        replay(tmp_path / "nothing", tmp_path / "c", ErrorPatternEngine())
+    garbage = tmp_path / "garbage"
+    garbage.mkdir()
+    (garbage / "metadata.yaml").write_text("rosbag2_bagfile_information: [not, a, bag]\n")
+    with pytest.raises(BagError, match="cannot open as a rosbag2 bag"):
+        replay(garbage, tmp_path / "d", ErrorPatternEngine())
+
+    truncated = write_input_bag(tmp_path / "trunc", 4)
+    mcap = next(truncated.glob("*.mcap"))
+    mcap.write_bytes(mcap.read_bytes()[: mcap.stat().st_size // 2])
+    try:  # depending on where the cut falls, opening fails or reading fails mid-run
+        message = replay(truncated, tmp_path / "e", ErrorPatternEngine()).error
+    except BagError as error:
+        message = str(error)
+    assert message and "corrupt" in message
+
+
+def test_command_line_reports_and_exit_codes(tmp_path, capsys, monkeypatch):
+    input_bag = write_input_bag(tmp_path / "in", 3)
+    monkeypatch.setattr(replay_bag, "build_engine", lambda args: ErrorPatternEngine())
+    assert replay_bag.main([str(input_bag), str(tmp_path / "out"), "--no-copy-inputs",
+                            "--no-point-cloud"]) == 0
+    out = capsys.readouterr().out
+    assert "pairs: read 3, paired 3, processed 3, skipped 0" in out and "throughput:" in out
+    messages, _ = read_bag(tmp_path / "out")
+    assert set(messages) == {"/stereo/disparity", "/stereo/confidence",
+                             "/stereo/stereo_node/inference_info"}
+    assert replay_bag.main([str(input_bag), str(tmp_path / "out")]) == 1
+    assert "exists already" in capsys.readouterr().err
+    assert replay_bag.main([str(input_bag), str(tmp_path / "x"), "--min-depth", "5",
+                            "--max-depth", "1"]) == 1
+    assert "--min-depth (5.0) must be below --max-depth" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        replay_bag.main(["--help"])
+    assert "--no-copy-inputs" in capsys.readouterr().out

@@ -1,0 +1,116 @@
+"""Time the engine on one resolution: ``python -m wave_stereo_ros.inference.benchmark``.
+
+Prints the median and minimum latency, CPU time, peak memory and a per-stage breakdown
+of the network in the layout of the paper's runtime table. Without ``--weights`` it
+uses the bundled default weights, or seeded random ones when there are none (speed does
+not depend on the weights' values).
+"""
+
+import argparse
+import resource
+import statistics
+import time
+
+import numpy as np
+import torch
+from torch.profiler import ProfilerActivity, profile
+
+from ..model.stages import STAGES
+from .engine import StereoEngine
+
+STAGE_LABELS = {
+    STAGES[0]: "feature extraction",
+    STAGES[1]: "cost volume + aggregation",
+    STAGES[2]: "initial regression (+ hidden/context)",
+    STAGES[3]: "GWCE + GRU",
+    STAGES[4]: "PGCP",
+    STAGES[5]: "upsampling (stems, mask, context)",
+}
+
+
+def parse_args(argv=None):
+    """Command-line options."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--height", type=int, default=384)
+    parser.add_argument("--width", type=int, default=640)
+    parser.add_argument("--iterations", type=int, default=8)
+    parser.add_argument("--device", default="auto")
+    parser.add_argument("--precision", default="fp32", choices=("fp32", "fp16", "bf16"))
+    parser.add_argument("--weights", default=None)
+    parser.add_argument("--repeats", type=int, default=5, help="timed runs (after warm-up)")
+    parser.add_argument("--warmup", type=int, default=1)
+    parser.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+    return parser.parse_args(argv)
+
+
+def stereo_pair(height, width, shift=12):
+    """Make a textured pair with a constant disparity, so every stage does realistic work."""
+    rng = np.random.default_rng(0)
+    left = rng.integers(0, 256, (height, width + shift, 3), dtype=np.uint8)
+    return np.ascontiguousarray(left[:, shift:]), np.ascontiguousarray(left[:, :width])
+
+
+def stage_breakdown(engine, left, right):
+    """Per-stage totals (ms) and call counts from one profiled run."""
+    activities = [ProfilerActivity.CPU]
+    if engine.device.startswith("cuda"):
+        activities.append(ProfilerActivity.CUDA)
+    with profile(activities=activities) as prof:
+        engine.infer(left, right)
+    stages = {}
+    for event in prof.key_averages():
+        if event.key in STAGE_LABELS:
+            device_us = getattr(event, "device_time_total", 0)
+            us = device_us if device_us > 0 else event.cpu_time_total
+            stages[event.key] = (us / 1e3, event.count)
+    return stages
+
+
+def main(argv=None):
+    """Run the benchmark and print the report."""
+    args = parse_args(argv)
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    engine = StereoEngine(weights=args.weights, device=args.device, precision=args.precision,
+                          iterations=args.iterations, allow_random_weights=True)
+    left, right = stereo_pair(args.height, args.width)
+    for _ in range(args.warmup):
+        engine.infer(left, right)
+    if engine.device.startswith("cuda"):
+        torch.cuda.reset_peak_memory_stats(engine.device)
+    totals, networks, cpu = [], [], []
+    for _ in range(args.repeats):
+        cpu_start = time.process_time()
+        result = engine.infer(left, right)
+        cpu.append(1e3 * (time.process_time() - cpu_start))
+        totals.append(result.timings_ms["total"])
+        networks.append(result.timings_ms["network"])
+    print(f"WAVE-Stereo {args.height}x{args.width}, {args.iterations} iterations, "
+          f"{engine.device} {engine.precision}, {torch.get_num_threads()} CPU threads, "
+          f"{args.repeats} runs, load average {' '.join(f'{x:.2f}' for x in _loadavg())}")
+    print(f"  total    median {statistics.median(totals):9.1f} ms   min {min(totals):9.1f} ms")
+    print(f"  network  median {statistics.median(networks):9.1f} ms   min {min(networks):9.1f} ms")
+    print(f"  CPU time median {statistics.median(cpu):9.1f} ms (all threads)")
+    if engine.device.startswith("cuda"):
+        peak = torch.cuda.max_memory_allocated(engine.device) / 2 ** 20
+        print(f"  peak GPU memory {peak:.0f} MiB (allocated)")
+    peak_rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print(f"  peak process RSS {peak_rss:.0f} MiB")
+    stages = stage_breakdown(engine, left, right)
+    print("  stage breakdown (one profiled run; profiling adds overhead):")
+    for key, label in STAGE_LABELS.items():
+        ms, calls = stages.get(key, (0.0, 0))
+        per_call = f"   ({ms / calls:.1f} ms x {calls})" if calls > 1 else ""
+        print(f"    {label:38s} {ms:9.1f} ms{per_call}")
+
+
+def _loadavg():
+    try:
+        with open("/proc/loadavg") as f:
+            return [float(x) for x in f.read().split()[:3]]
+    except OSError:
+        return []
+
+
+if __name__ == "__main__":
+    main()

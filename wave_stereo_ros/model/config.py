@@ -1,0 +1,105 @@
+"""The network's configuration: one typed record, defaults equal to the released model."""
+
+import numbers
+from dataclasses import asdict, dataclass, fields
+from pathlib import Path
+from typing import Any, Dict, Mapping, Tuple
+
+import yaml
+
+UPSAMPLE_MODES = ("standard", "consistency_guided")
+
+
+@dataclass
+class WaveStereoConfig:
+    """Architecture and run-time settings of WAVE-Stereo.
+
+    The defaults are the authors' released configuration (``zeroshot.pth``), so a default
+    config loads that checkpoint. Keys may also be given in the release's upper-case
+    spelling (``MAX_DISP``) when read from a dict or YAML file.
+
+    Run-time knobs that need no new weights: ``inference_iters``, ``tf_refine_every``
+    (PGCP period K, 0 turns PGCP off), ``context_upsample_mode`` and
+    ``context_upsample_sigma``. Everything else changes the state_dict.
+    """
+
+    max_disp: int = 192
+    expanse_ratio: int = 4
+    aggregation_blocks: Tuple[int, int, int] = (1, 2, 4)
+    corr_levels: int = 2
+    corr_radius: int = 4
+    hidden_dim: int = 64
+    left_att: bool = True
+    tf_dim: int = 128
+    tf_layers: int = 3
+    tf_heads: int = 4
+    tf_mlp_ratio: int = 3
+    tf_dropout: float = 0.0
+    tf_refine_every: int = 3
+    tf_dpt_levels: int = 2
+    context_upsample_mode: str = "consistency_guided"
+    context_upsample_sigma: float = 2.0
+    train_iters: int = 12
+    valid_iters: int = 4
+    inference_iters: int = 8
+
+    def __post_init__(self):
+        """Normalise YAML lists to tuples and reject values the network cannot build."""
+        self.aggregation_blocks = tuple(int(b) for b in self.aggregation_blocks)
+        if len(self.aggregation_blocks) != 3 or min(self.aggregation_blocks) < 1:
+            raise ValueError(
+                f"aggregation_blocks must be three counts >= 1, got {self.aggregation_blocks}"
+            )
+        if self.max_disp <= 0 or self.max_disp % 8:
+            raise ValueError(f"max_disp must be a positive multiple of 8, got {self.max_disp}")
+        if self.tf_dim % self.tf_heads:
+            raise ValueError(f"tf_dim {self.tf_dim} is not divisible by tf_heads {self.tf_heads}")
+        if not 1 <= self.tf_dpt_levels <= self.tf_layers:
+            raise ValueError(
+                f"tf_dpt_levels must be in 1..tf_layers ({self.tf_layers}), "
+                f"got {self.tf_dpt_levels}"
+            )
+        validate_runtime(self.tf_refine_every, self.context_upsample_mode,
+                         self.context_upsample_sigma)
+        for name in ("train_iters", "valid_iters", "inference_iters"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+
+    @classmethod
+    def from_dict(cls, values: Mapping[str, Any]) -> "WaveStereoConfig":
+        """Build from a mapping; unknown keys are an error so typos do not pass silently."""
+        known = {f.name for f in fields(cls)}
+        lowered = {str(k).lower(): v for k, v in values.items()}
+        unknown = sorted(set(lowered) - known)
+        if unknown:
+            raise ValueError(f"unknown WaveStereoConfig keys {unknown}; known: {sorted(known)}")
+        return cls(**lowered)
+
+    def to_dict(self) -> Dict[str, Any]:
+        """Plain types only, so the dict survives YAML and ``torch.load(weights_only=True)``."""
+        values = asdict(self)
+        values["aggregation_blocks"] = list(self.aggregation_blocks)
+        return values
+
+    @classmethod
+    def from_yaml(cls, path) -> "WaveStereoConfig":
+        """Read a YAML mapping written by :meth:`to_yaml` (or by hand)."""
+        values = yaml.safe_load(Path(path).read_text()) or {}
+        if not isinstance(values, dict):
+            raise ValueError(f"{path}: expected a YAML mapping of config keys")
+        return cls.from_dict(values)
+
+    def to_yaml(self, path) -> None:
+        """Write the config as a YAML mapping."""
+        Path(path).write_text(yaml.safe_dump(self.to_dict(), sort_keys=False))
+
+
+def validate_runtime(refine_every: int, upsample_mode: str, sigma: float) -> None:
+    """Check the knobs that may change between frames; shared by config and engine."""
+    if (isinstance(refine_every, bool) or not isinstance(refine_every, numbers.Integral)
+            or refine_every < 0):
+        raise ValueError(f"PGCP period must be an integer >= 0 (0 = off), got {refine_every}")
+    if upsample_mode not in UPSAMPLE_MODES:
+        raise ValueError(f"upsample mode must be one of {UPSAMPLE_MODES}, got {upsample_mode!r}")
+    if not sigma > 0:
+        raise ValueError(f"context_upsample_sigma must be > 0, got {sigma}")

@@ -1,0 +1,418 @@
+"""``evaluate RESULTS_BAG``: score replayed disparity against ground truth, per frame and in total.
+
+Ground truth comes from a topic (``--gt-topic``, in the results bag or ``--gt-bag``) matched by
+header stamp — a stereo_msgs/DisparityImage, or a 32FC1 Image holding raw ``d`` (non-finite or
+≤ 0 = unknown) — or from dataset files (``--gt-dir`` + ``--format``) matched through the scene
+names that ``dataset_to_bag`` logged on ``/stereo/gt/scene``.
+
+Convention: scoring is in the dataset's raw ``d = xL − xR``. A DisparityImage stores
+``d' = d − (cx_left − cx_right)`` (stereo_image_proc's rule, so ``Z = f·T/d'``), and pixels
+outside [min_disparity, max_disparity] are invalid; evaluation adds ``cx_left − cx_right``
+back, taken from the camera_info topics at that stamp (replay copies them), else from the
+dataset's calibration, else from ``--cx-offset``. Metrics: see
+:mod:`wave_stereo_ros.offline.metrics`; a ground-truth frame without any prediction (a
+skipped pair) counts as all holes.
+"""
+
+import argparse
+import bisect
+import csv
+import heapq
+import json
+import math
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Dict, List, Optional
+
+import numpy as np
+from tqdm import tqdm
+
+from ..pipeline.sync import stamp_nanoseconds
+from .bagio import BagError, deserialize, open_reader, read_messages, topic_connections
+from .dataset_to_bag import GT_DISPARITY, GT_NONOCC, GT_SCENE, LEFT_INFO, RIGHT_INFO
+from .datasets import FORMATS, DatasetError, find_scenes
+from .metrics import ErrorCounts, error_counts, total
+from .visualize import colourise_disparity, colourise_error, plot_per_frame, write_png
+
+DISPARITY_IMAGE = "stereo_msgs/msg/DisparityImage"
+IMAGE = "sensor_msgs/msg/Image"
+CAMERA_INFO = "sensor_msgs/msg/CameraInfo"
+METRIC_KEYS = ("epe", "bad1", "bad2", "bad3", "d1", "density")
+
+
+class EvaluationError(ValueError):
+    """Evaluation cannot proceed; the message says what is missing and how to supply it."""
+
+
+def float_image(image) -> np.ndarray:
+    """Decode a 32FC1 sensor_msgs/Image (honouring step and byte order) as H×W float32."""
+    if image.encoding != "32FC1":
+        raise EvaluationError(f"expected a 32FC1 image, got {image.encoding!r}.")
+    height, width, step = int(image.height), int(image.width), int(image.step)
+    data = np.frombuffer(image.data, dtype=np.uint8)
+    if step < 4 * width or data.size != step * height:
+        raise EvaluationError(f"32FC1 image of {width}x{height} has step {step} and "
+                              f"{data.size} bytes; it is malformed.")
+    rows = data.reshape(height, step)[:, :4 * width]
+    dtype = np.dtype(">f4" if image.is_bigendian else "<f4")
+    return rows.copy().view(dtype).reshape(height, width).astype(np.float32)
+
+
+def published_disparity(message) -> np.ndarray:
+    """Return a DisparityImage's d' with NaN wherever the message marks it invalid."""
+    disparity = float_image(message.image)
+    with np.errstate(invalid="ignore"):
+        valid = (disparity >= message.min_disparity) & (disparity <= message.max_disparity)
+    return np.where(valid, disparity, np.float32(np.nan))
+
+
+@dataclass
+class FrameScore:
+    """One evaluated frame."""
+
+    stamp: int
+    scene: str
+    counts: ErrorCounts
+    noc: Optional[ErrorCounts]
+    missing_prediction: bool = False
+
+
+@dataclass
+class _Pending:
+    parts: Dict[str, object] = field(default_factory=dict)
+    last_log_time: int = 0
+
+
+@dataclass
+class EvaluationOptions:
+    """Where to find predictions and ground truth, and what to write."""
+
+    disparity_topic: str = "/stereo/disparity"
+    gt_topic: Optional[str] = None
+    gt_bag: Optional[str] = None
+    gt_dir: Optional[str] = None
+    format: Optional[str] = None
+    left_info_topic: str = LEFT_INFO
+    right_info_topic: str = RIGHT_INFO
+    scene_topic: str = GT_SCENE
+    nonocc_topic: str = GT_NONOCC
+    cx_offset: Optional[float] = None
+    roi: Optional[tuple] = None
+    max_images: int = 20
+    progress: Optional[bool] = None
+
+
+class _Evaluator:
+    """Streams the bag(s) once, joining predictions and ground truth by stamp."""
+
+    def __init__(self, options: EvaluationOptions, output: Path):
+        self.options, self.output = options, output
+        self.pending: Dict[int, _Pending] = {}
+        self.infos: Dict[str, Dict[int, float]] = {"left": {}, "right": {}}
+        self.scenes: Dict[int, str] = {}
+        self.dataset = None
+        if options.gt_dir:
+            self.dataset = {scene.name: scene for scene in find_scenes(options.format,
+                                                                       options.gt_dir)}
+        self.scores: List[FrameScore] = []
+        self.unmatched_predictions = 0
+        self.images_written = 0
+
+    # Reading ------------------------------------------------------------------------
+
+    def feed(self, topic: str, msgtype: str, log_time: int, raw) -> None:
+        """Take one message of any relevant topic, then close frames the stream has passed."""
+        options = self.options
+        if topic == options.scene_topic:
+            self.scenes[log_time] = deserialize(raw, msgtype, topic).data
+            self._part(log_time, "scene", True, log_time)
+        else:
+            message = deserialize(raw, msgtype, topic)
+            stamp = stamp_nanoseconds(message)
+            if topic == options.disparity_topic:
+                self._part(stamp, "prediction", published_disparity(message), log_time)
+            elif topic == options.gt_topic:
+                gt = (published_disparity(message) if msgtype == DISPARITY_IMAGE
+                      else float_image(message))
+                self._part(stamp, "gt", gt, log_time)
+                self._part(stamp, "gt_shifted", msgtype == DISPARITY_IMAGE, log_time)
+            elif topic == options.nonocc_topic:
+                image = np.frombuffer(message.data, np.uint8).reshape(message.height, -1)
+                self._part(stamp, "nonocc", image[:, :message.width] > 0, log_time)
+            elif topic in (options.left_info_topic, options.right_info_topic):
+                side = "left" if topic == options.left_info_topic else "right"
+                self.infos[side][stamp] = float(np.asarray(message.p)[2])
+        for stamp in [s for s, p in self.pending.items()
+                      if p.last_log_time < log_time and self._complete(p)]:
+            self._finish(stamp, self.pending.pop(stamp))
+
+    def _part(self, stamp, name, value, log_time) -> None:
+        pending = self.pending.setdefault(stamp, _Pending())
+        pending.parts[name] = value
+        pending.last_log_time = max(pending.last_log_time, log_time)
+
+    def _complete(self, pending: _Pending) -> bool:
+        parts = pending.parts
+        return "prediction" in parts and ("gt" in parts if self.dataset is None
+                                          else "scene" in parts)
+
+    def finish_all(self) -> None:
+        """Close what is left at the end: GT without prediction counts as all holes."""
+        for stamp in sorted(self.pending):
+            pending = self.pending.pop(stamp)
+            parts = pending.parts
+            has_gt = "gt" in parts if self.dataset is None else "scene" in parts
+            if self._complete(pending):
+                self._finish(stamp, pending)
+            elif has_gt:
+                self._finish(stamp, pending, missing=True)
+            elif "prediction" in parts:
+                self.unmatched_predictions += 1
+
+    # Scoring ------------------------------------------------------------------------
+
+    def _cx_offset(self, stamp: int, sample) -> float:
+        """cx_left − cx_right at ``stamp``: camera_infos first, then dataset, then option."""
+        lefts, rights = self.infos["left"], self.infos["right"]
+        if lefts and rights:
+            return _nearest(lefts, stamp) - _nearest(rights, stamp)
+        if sample is not None:
+            return sample.cx_offset
+        if self.options.cx_offset is not None:
+            return self.options.cx_offset
+        raise EvaluationError(
+            "cannot undo the DisparityImage's (cx_left − cx_right) shift: no "
+            f"{self.options.left_info_topic}/{self.options.right_info_topic} in the bag(s). "
+            "Replay without --no-copy-inputs, pass --gt-bag INPUT_BAG, or give --cx-offset PX "
+            "(0 when both cameras share cx).")
+
+    def _finish(self, stamp: int, pending: _Pending, missing: bool = False) -> None:
+        parts, sample = pending.parts, None
+        scene = self.scenes.get(stamp, "")
+        if self.dataset is not None:
+            if scene not in self.dataset:
+                raise EvaluationError(
+                    f"scene {scene!r} (stamp {stamp}) is not in {self.options.gt_dir}; pass the "
+                    "same PATH that dataset_to_bag was given.")
+            sample = self.dataset[scene].load()
+            if sample.disparity is None:
+                raise EvaluationError(f"scene {scene!r} has no ground truth in "
+                                      f"{self.options.gt_dir}.")
+        cx_offset = self._cx_offset(stamp, sample)
+        if sample is not None:
+            gt, nonocc = sample.disparity, sample.nonocc
+        else:
+            gt = parts["gt"] + np.float32(cx_offset) if parts["gt_shifted"] else parts["gt"]
+            if not parts["gt_shifted"]:
+                gt = np.where(gt > 0, gt, np.float32(np.nan))
+            nonocc = parts.get("nonocc")
+        if missing:
+            prediction = np.full(gt.shape, np.nan, np.float32)
+        else:
+            prediction = parts["prediction"] + np.float32(cx_offset)
+        region = self._region(gt.shape)
+        counts = error_counts(prediction, gt, region)
+        noc = None if nonocc is None else error_counts(
+            prediction, gt, nonocc if region is None else nonocc & region)
+        self.scores.append(FrameScore(stamp, scene, counts, noc, missing))
+        if self.images_written < self.options.max_images:
+            self._pictures(len(self.scores) - 1, scene or str(stamp), prediction, gt, region)
+
+    def _region(self, shape) -> Optional[np.ndarray]:
+        if self.options.roi is None:
+            return None
+        x, y, width, height = self.options.roi
+        region = np.zeros(shape, bool)
+        region[y:y + height, x:x + width] = True
+        return region
+
+    def _pictures(self, index: int, label: str, prediction, gt, region) -> None:
+        known = gt[np.isfinite(gt)]
+        low, high = (float(known.min()), float(known.max())) if known.size else (0.0, 1.0)
+        stem = f"{index:05d}_{label.replace('/', '_')}"
+        evaluated = np.isfinite(gt) if region is None else np.isfinite(gt) & region
+        write_png(self.output / f"{stem}_disparity.png",
+                  colourise_disparity(prediction, low, high))
+        write_png(self.output / f"{stem}_error.png",
+                  colourise_error(np.abs(prediction - gt), evaluated))
+        self.images_written += 1
+
+
+def _nearest(values: Dict[int, float], stamp: int) -> float:
+    """Value at the stamp closest to ``stamp`` (camera_infos rarely change)."""
+    if stamp in values:
+        return values[stamp]
+    stamps = sorted(values)
+    position = bisect.bisect_left(stamps, stamp)
+    neighbours = stamps[max(0, position - 1):position + 1]
+    return values[min(neighbours, key=lambda s: abs(s - stamp))]
+
+
+def _streams(options: EvaluationOptions, results_bag, readers):
+    """Open the bag(s) and return one log-time-ordered stream of the relevant messages."""
+    wanted = {options.disparity_topic, options.scene_topic, options.nonocc_topic,
+              options.left_info_topic, options.right_info_topic}
+    if options.gt_topic:
+        wanted.add(options.gt_topic)
+    paths = [results_bag] + ([options.gt_bag] if options.gt_bag else [])
+    streams = []
+    for path in paths:
+        reader = open_reader(path)
+        readers.append(reader)
+        streams.append((reader, [c for c in reader.connections if c.topic in wanted]))
+    topic_connections(streams[0][0], options.disparity_topic, [DISPARITY_IMAGE])
+    if options.gt_topic:
+        gt_reader = streams[-1][0]
+        topic_connections(gt_reader, options.gt_topic, [DISPARITY_IMAGE, IMAGE])
+    elif not any(c.topic == options.scene_topic for _, conns in streams for c in conns):
+        raise EvaluationError(
+            f"no {options.scene_topic} topic in the bag(s) to match frames to {options.gt_dir}; "
+            "evaluate a bag made by dataset_to_bag (replayed with its inputs copied), or pass "
+            "--gt-bag with the dataset_to_bag output.")
+    total_messages = sum(c.msgcount for _, conns in streams for c in conns)
+    merged = heapq.merge(*(read_messages(reader, conns) for reader, conns in streams),
+                         key=lambda item: item[1])
+    return merged, total_messages
+
+
+def evaluate(results_bag, output_dir, options: EvaluationOptions) -> dict:
+    """Evaluate ``results_bag``; write metrics.csv, summary.json and PNGs; return the summary."""
+    if bool(options.gt_topic) == bool(options.gt_dir):
+        raise EvaluationError("give exactly one ground-truth source: --gt-topic TOPIC "
+                              "[--gt-bag BAG], or --gt-dir PATH --format FORMAT.")
+    if options.gt_dir and options.format not in FORMATS:
+        raise EvaluationError(f"--gt-dir needs --format, one of {', '.join(FORMATS)}.")
+    output = Path(output_dir)
+    output.mkdir(parents=True, exist_ok=True)
+    evaluator = _Evaluator(options, output)
+    readers = []
+    try:
+        merged, total_messages = _streams(options, results_bag, readers)
+        for connection, log_time, raw in tqdm(merged, total=total_messages, unit="msg",
+                                              desc="evaluate",
+                                              disable=None if options.progress is None
+                                              else not options.progress):
+            evaluator.feed(connection.topic, connection.msgtype, log_time, raw)
+        evaluator.finish_all()
+    finally:
+        for reader in readers:
+            reader.close()
+    if not evaluator.scores:
+        raise EvaluationError(
+            f"no frame of {results_bag} could be matched to ground truth (predictions on "
+            f"{options.disparity_topic}: {evaluator.unmatched_predictions} unmatched); check "
+            "--disparity-topic and the ground-truth source.")
+    return _write_results(evaluator, output)
+
+
+def _row(score: FrameScore) -> dict:
+    row = {"stamp": score.stamp, "scene": score.scene,
+           "missing_prediction": int(score.missing_prediction), **score.counts.metrics()}
+    if score.noc is not None:
+        row.update({f"noc_{key}": value for key, value in score.noc.metrics().items()})
+    return row
+
+
+def _json_number(value):
+    return None if isinstance(value, float) and math.isnan(value) else value
+
+
+def _write_results(evaluator: _Evaluator, output: Path) -> dict:
+    scores = sorted(evaluator.scores, key=lambda score: score.stamp)
+    rows = [_row(score) for score in scores]
+    columns = list(dict.fromkeys(key for row in rows for key in row))
+    with (output / "metrics.csv").open("w", newline="") as stream:
+        writer = csv.DictWriter(stream, fieldnames=["frame"] + columns)
+        writer.writeheader()
+        for index, row in enumerate(rows):
+            writer.writerow({"frame": index, **row})
+    overall = total(score.counts for score in scores).metrics()
+    summary = {key: _json_number(overall[key]) for key in METRIC_KEYS}
+    summary.update(frames=len(scores), pixels=overall["pixels"],
+                   missing_predictions=sum(score.missing_prediction for score in scores),
+                   unmatched_predictions=evaluator.unmatched_predictions,
+                   convention="raw d = xL - xR; bad-N/D1 count holes, EPE over predicted pixels")
+    noc_scores = [score.noc for score in scores if score.noc is not None]
+    if noc_scores:
+        noc = total(noc_scores).metrics()
+        summary["noc"] = {key: _json_number(noc[key]) for key in METRIC_KEYS + ("pixels",)}
+        summary["noc"]["frames"] = len(noc_scores)
+    (output / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    plot_per_frame(output / "per_frame_error.png", [row["scene"] or str(row["stamp"])
+                                                    for row in rows],
+                   [row["epe"] for row in rows], [row["bad3"] for row in rows],
+                   [row["d1"] for row in rows])
+    return summary
+
+
+def format_summary(summary: dict) -> str:
+    """Render the totals as the short table evaluate prints."""
+    def line(label, values):
+        cells = []
+        for key in METRIC_KEYS:
+            value = values.get(key)
+            unit = " px" if key == "epe" else " %"
+            cells.append(f"{key} {'n/a' if value is None else f'{value:.3f}{unit}'}")
+        return f"{label}: " + ", ".join(cells)
+    lines = [f"frames: {summary['frames']} ({summary['missing_predictions']} without "
+             f"prediction, {summary['unmatched_predictions']} predictions without GT)",
+             line("all", summary)]
+    if "noc" in summary:
+        lines.append(line("noc", summary["noc"]))
+    return "\n".join(lines)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Describe the command line."""
+    defaults = EvaluationOptions()
+    parser = argparse.ArgumentParser(
+        prog="evaluate", description=__doc__.split("\n\n")[0].replace("``", ""),
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    parser.add_argument("results_bag", help="bag written by replay_bag")
+    parser.add_argument("--gt-topic", help=f"ground-truth topic, e.g. {GT_DISPARITY}")
+    parser.add_argument("--gt-bag", help="bag holding --gt-topic (default: the results bag)")
+    parser.add_argument("--gt-dir", help="dataset folder given to dataset_to_bag")
+    parser.add_argument("--format", choices=FORMATS, help="layout of --gt-dir")
+    parser.add_argument("--output", help="folder for metrics.csv, summary.json and PNGs "
+                        "(default: RESULTS_BAG_evaluation)")
+    parser.add_argument("--disparity-topic", default=defaults.disparity_topic)
+    parser.add_argument("--left-info-topic", default=defaults.left_info_topic)
+    parser.add_argument("--right-info-topic", default=defaults.right_info_topic)
+    parser.add_argument("--scene-topic", default=defaults.scene_topic)
+    parser.add_argument("--nonocc-topic", default=defaults.nonocc_topic,
+                        help="mono8 mask (non-zero = non-occluded) for the noc metrics")
+    parser.add_argument("--cx-offset", type=float,
+                        help="cx_left − cx_right in px when no camera_info is recorded")
+    parser.add_argument("--roi", type=int, nargs=4, metavar=("X", "Y", "W", "H"),
+                        help="score only this region of interest")
+    parser.add_argument("--max-images", type=int, default=defaults.max_images,
+                        help="write disparity/error PNGs for the first N frames")
+    return parser
+
+
+def main(argv=None) -> int:
+    """Entry point of the ``evaluate`` executable."""
+    args = build_parser().parse_args(argv)
+    output = args.output or f"{str(args.results_bag).rstrip('/')}_evaluation"
+    options = EvaluationOptions(
+        disparity_topic=args.disparity_topic, gt_topic=args.gt_topic, gt_bag=args.gt_bag,
+        gt_dir=args.gt_dir, format=args.format, left_info_topic=args.left_info_topic,
+        right_info_topic=args.right_info_topic, scene_topic=args.scene_topic,
+        nonocc_topic=args.nonocc_topic, cx_offset=args.cx_offset,
+        roi=tuple(args.roi) if args.roi else None, max_images=args.max_images)
+    try:
+        summary = evaluate(args.results_bag, output, options)
+    except (EvaluationError, BagError, DatasetError) as error:
+        print(f"evaluate: {error}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("evaluate: interrupted; nothing summarised.", file=sys.stderr)
+        return 130
+    print(format_summary(summary))
+    print(f"evaluate: wrote metrics.csv, summary.json and PNGs to {output}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,430 @@
+"""``replay_bag INPUT_BAG OUTPUT_BAG``: run recorded stereo through the node's pipeline, offline.
+
+Every pair is processed whatever the engine's speed (there is no live-rate dropping here):
+inputs are read in log-time order and paired by the node's synchroniser
+(:mod:`wave_stereo_ros.pipeline.sync`, exact or approximate), each set is decoded, inferred and
+turned into the node's messages by :mod:`wave_stereo_ros.pipeline.outputs`, and the CDR is
+written with the input's header and the input's log time. Input topics (all of them, ground
+truth included) are copied unless ``--no-copy-inputs``. Unpaired messages and skipped pairs are
+counted with their reasons. The output bag is closed on success, error and Ctrl-C alike.
+"""
+
+import argparse
+import queue
+import sys
+import threading
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Callable, Dict, List, Optional
+
+import numpy as np
+from tqdm import tqdm
+
+from ..pipeline import outputs
+from ..pipeline.errors import InputError
+from ..pipeline.stereo_set import decode_stereo_set, thresholded_disparity
+from ..pipeline.sync import StampSynchronizer, stamp_nanoseconds
+from .bagio import (
+    DEFAULT_STORAGE,
+    STORAGES,
+    BagError,
+    BagWriter,
+    deserialize,
+    open_reader,
+    read_messages,
+    topic_connections,
+)
+
+IMAGE = "sensor_msgs/msg/Image"
+CAMERA_INFO = "sensor_msgs/msg/CameraInfo"
+NODE_NAME = "stereo_node"
+
+
+@dataclass
+class ReplayOptions:
+    """What to read, how to pair, and what to write; defaults are the node's."""
+
+    left_topic: str = "/stereo/left/image_rect"
+    right_topic: str = "/stereo/right/image_rect"
+    left_info_topic: str = "/stereo/left/camera_info"
+    right_info_topic: str = "/stereo/right/camera_info"
+    namespace: str = "/stereo"
+    approximate: bool = False
+    slop: float = 0.01
+    queue_size: int = 10
+    copy_inputs: bool = True
+    storage: str = DEFAULT_STORAGE
+    max_disparity: float = 192.0
+    confidence_threshold: float = 0.0
+    point_cloud: bool = True
+    point_cloud_color: bool = True
+    min_depth: float = 0.0
+    max_depth: float = 100.0
+    decimation: int = 1
+    confidence: bool = True
+    color: bool = False
+    progress: Optional[bool] = None
+    """Progress bar: None shows it on a terminal only."""
+
+    def input_topics(self) -> List[str]:
+        """Return the four synchronised inputs in the synchroniser's order."""
+        return [self.left_topic, self.right_topic, self.left_info_topic, self.right_info_topic]
+
+    def output_topic(self, name: str) -> str:
+        """Where the node (``<namespace>/stereo_node``) would publish output ``name``."""
+        return f"{self.namespace.rstrip('/')}/{name}"
+
+
+@dataclass
+class ReplaySummary:
+    """Counts and timings of one replay, printed at the end and returned to callers."""
+
+    messages_read: Dict[str, int] = field(default_factory=dict)
+    paired: int = 0
+    processed: int = 0
+    skipped: Counter = field(default_factory=Counter)
+    unpaired: Dict[str, int] = field(default_factory=dict)
+    latencies_ms: List[float] = field(default_factory=list)
+    engine_ms: List[float] = field(default_factory=list)
+    wall_s: float = 0.0
+    interrupted: bool = False
+    error: Optional[str] = None
+    output_counts: Dict[str, int] = field(default_factory=dict)
+
+    @property
+    def throughput_hz(self) -> float:
+        """Processed pairs per second of wall time (reading and writing included)."""
+        return self.processed / self.wall_s if self.wall_s > 0 else 0.0
+
+    @property
+    def engine_throughput_hz(self) -> float:
+        """Pairs per second of engine time alone, to compare the replay's overhead against."""
+        total = sum(self.engine_ms) / 1e3
+        return len(self.engine_ms) / total if total > 0 else 0.0
+
+    def report(self, output_bag) -> str:
+        """Return the human-readable end-of-run summary."""
+        lines = []
+        if self.interrupted:
+            lines.append(f"replay_bag: interrupted; {self.processed} pairs written to "
+                         f"{output_bag} (bag closed and valid).")
+        if self.error:
+            lines.append(f"replay_bag: stopped by an error: {self.error}; {self.processed} "
+                         f"pairs written to {output_bag} (bag closed and valid).")
+        reads = ", ".join(f"{topic} {count}" for topic, count in self.messages_read.items())
+        lines.append(f"messages read: {reads}")
+        pairs_read = min(self.messages_read.values(), default=0)
+        lines.append(f"pairs: read {pairs_read}, paired {self.paired}, processed "
+                     f"{self.processed}, skipped {sum(self.skipped.values())}")
+        for reason, count in self.skipped.most_common():
+            lines.append(f"  skipped {count}: {reason}")
+        unpaired = {topic: count for topic, count in self.unpaired.items() if count}
+        if unpaired:
+            lines.append("unpaired messages: " + ", ".join(
+                f"{topic} {count}" for topic, count in unpaired.items()))
+        lines.append(f"throughput: {self.throughput_hz:.2f} pairs/s over {self.wall_s:.2f} s "
+                     f"(engine alone {self.engine_throughput_hz:.2f} pairs/s)")
+        if self.latencies_ms:
+            p50, p90, p99 = np.percentile(self.latencies_ms, [50, 90, 99])
+            lines.append(f"latency per pair: p50 {p50:.1f} ms, p90 {p90:.1f} ms, "
+                         f"p99 {p99:.1f} ms, max {max(self.latencies_ms):.1f} ms")
+        return "\n".join(lines)
+
+
+class _BagWriterThread:
+    """Serialises and writes in a background thread, so the engine never waits for the disk.
+
+    The thread owns the bag from creation to close (sqlite3 connections are bound to the
+    thread that opened them). Jobs run in submission order, so the output keeps the input's
+    order; the queue is short, which bounds memory. A failed job stops further writing and
+    its error is raised in the submitting thread; the bag is closed whatever happened.
+    """
+
+    def __init__(self, path, storage: str, depth: int = 4):
+        self.error: Optional[BaseException] = None
+        self.counts: Dict[str, int] = {}
+        self._jobs: "queue.Queue" = queue.Queue(maxsize=depth)
+        self._opened = threading.Event()
+        self._thread = threading.Thread(target=self._run, args=(path, storage),
+                                        name="replay_writer", daemon=True)
+        self._thread.start()
+        self._opened.wait()
+        if self.error is not None:
+            self._thread.join()
+            raise self.error
+
+    def submit(self, job: Callable[[BagWriter], None]) -> None:
+        """Queue ``job(bag)``; a failure of an earlier job is raised here as a BagError."""
+        if self.error is not None:
+            raise BagError(self.failure())
+        self._jobs.put(job)
+
+    def failure(self) -> str:
+        """Describe the job error that stopped writing."""
+        return f"writing the output bag failed ({type(self.error).__name__}: {self.error})"
+
+    def _run(self, path, storage) -> None:
+        try:
+            bag = BagWriter(path, storage)
+        except BaseException as error:  # reported by the constructor
+            self.error = error
+            self._opened.set()
+            return
+        self._opened.set()
+        with bag:
+            while (job := self._jobs.get()) is not None:
+                if self.error is None:
+                    try:
+                        job(bag)
+                    except BaseException as error:  # handed to the submitting thread
+                        self.error = error
+        self.counts = dict(bag.counts)
+
+    def finish(self) -> None:
+        """Write everything queued so far, close the bag and stop the thread."""
+        self._jobs.put(None)
+        self._thread.join()
+
+
+class _Replayer:
+    """One replay run: pairs sets as they arrive, runs each through the engine, queues output."""
+
+    def __init__(self, engine, options: ReplayOptions, writer: _BagWriterThread,
+                 summary: ReplaySummary):
+        self.engine, self.options, self.writer, self.summary = engine, options, writer, summary
+        self.ready: List[tuple] = []
+        self.sync = StampSynchronizer(
+            4, lambda *messages: self.ready.append(messages), options.queue_size,
+            options.slop if options.approximate else None)
+        self.search_range = outputs.DisparityRange(0.0, float(options.max_disparity))
+
+    def add(self, index: int, message, log_time: int) -> None:
+        """Feed one input message; process every set it completes."""
+        self.sync.add(index, (message, log_time), stamp_nanoseconds(message))
+        while self.ready:
+            items = self.ready.pop(0)
+            self.summary.paired += 1
+            self.process([message for message, _ in items], max(t for _, t in items))
+
+    def process(self, messages, log_time: int) -> None:
+        """Decode and infer here; build and write the node's messages on the writer thread."""
+        summary = self.summary
+        started = time.perf_counter()
+        try:
+            left, right, camera = decode_stereo_set(*messages)
+        except InputError as error:
+            summary.skipped[str(error)] += 1
+            return
+        decoded = time.perf_counter()
+        try:
+            result = self.engine.infer(left, right, color_order="rgb")
+        except Exception as error:  # as in the node, an engine failure skips the pair only
+            summary.skipped[f"inference failed ({type(error).__name__}): {error}"] += 1
+            return
+        summary.engine_ms.append((time.perf_counter() - decoded) * 1e3)
+        self.writer.submit(lambda bag: self.write_outputs(
+            bag, outputs.copy_header(messages[0].header), left, camera, result, log_time,
+            started, (decoded - started) * 1e3))
+
+    def write_outputs(self, bag, header, left, camera, result, log_time, started, decode_ms):
+        """Build the node's messages for one inferred pair and write them at ``log_time``."""
+        options = self.options
+        disparity = thresholded_disparity(result, options.confidence_threshold)
+        bag.write(options.output_topic("disparity"),
+                  log_time, outputs.disparity_image(header, disparity, camera, self.search_range))
+        cloud_started = time.perf_counter()
+        if options.point_cloud:
+            bag.write(options.output_topic("points2"), log_time, outputs.point_cloud(
+                header, disparity, camera, rgb=left if options.point_cloud_color else None,
+                min_depth=options.min_depth, max_depth=options.max_depth,
+                decimation=options.decimation))
+        point_cloud_ms = (time.perf_counter() - cloud_started) * 1e3
+        if options.color:
+            bag.write(options.output_topic("disparity/color"), log_time,
+                      outputs.color_image(header, disparity, self.search_range))
+        if options.confidence:
+            bag.write(options.output_topic("confidence"), log_time,
+                      outputs.confidence_image(header, result.confidence))
+        bag.write(options.output_topic(f"{NODE_NAME}/inference_info"), log_time,
+                  outputs.inference_info(
+                      header, result, decode_ms=decode_ms, point_cloud_ms=point_cloud_ms,
+                      total_ms=(time.perf_counter() - started) * 1e3, dropped_frames=0))
+        self.summary.processed += 1
+        self.summary.latencies_ms.append((time.perf_counter() - started) * 1e3)
+
+
+def _output_topics(options: ReplayOptions) -> set:
+    return {options.output_topic(name) for name in (
+        "disparity", "points2", "disparity/color", "confidence", f"{NODE_NAME}/inference_info")}
+
+
+def _stream(reader, connections, index_of, copied, replayer, writer, summary, options) -> None:
+    """Copy and pair every message in log-time order; the part that Ctrl-C may cut short."""
+    progress = tqdm(read_messages(reader, connections),
+                    total=sum(c.msgcount for c in connections), unit="msg", desc="replay_bag",
+                    disable=None if options.progress is None else not options.progress)
+    for connection, log_time, raw in progress:
+        if connection.topic in copied:
+            writer.submit(lambda bag, topic=connection.topic, t=log_time, raw=raw:
+                          bag.write_raw(topic, t, raw))
+        index = index_of.get(connection.id)
+        if index is not None:
+            summary.messages_read[connection.topic] += 1
+            replayer.add(index, deserialize(raw, connection.msgtype, connection.topic),
+                         log_time)
+            progress.set_postfix(pairs=summary.processed, refresh=False)
+
+
+def replay(input_bag, output_bag, engine, options: Optional[ReplayOptions] = None
+           ) -> ReplaySummary:
+    """Replay ``input_bag`` through ``engine`` into a new ``output_bag``; return the summary.
+
+    ``engine`` is anything with ``infer(left, right, color_order) -> StereoResult`` (the real
+    StereoEngine or a test stub). Missing topics, wrong types and corrupt bags raise BagError
+    before anything is written; a corrupt message, a write failure or Ctrl-C mid-run ends
+    the run with the bag closed and the summary saying so (``error``/``interrupted``), so
+    ``summary.processed`` pairs are safely in the output.
+    """
+    options = options or ReplayOptions()
+    summary = ReplaySummary()
+    reader = open_reader(input_bag)
+    try:
+        topics = options.input_topics()
+        index_of = {connection.id: index for index, topic in enumerate(topics)
+                    for connection in topic_connections(
+                        reader, topic, [IMAGE if index < 2 else CAMERA_INFO])}
+        produced = _output_topics(options)
+        copied = {c.topic for c in reader.connections
+                  if options.copy_inputs and c.topic not in produced}
+        connections = [c for c in reader.connections if c.id in index_of or c.topic in copied]
+        summary.messages_read = dict.fromkeys(topics, 0)
+        started = time.perf_counter()
+        writer = _BagWriterThread(output_bag, options.storage)
+        replayer = _Replayer(engine, options, writer, summary)
+        try:
+            for connection in connections:
+                if connection.topic in copied:
+                    writer.submit(lambda bag, connection=connection: bag.copy_topic(connection))
+            _stream(reader, connections, index_of, copied, replayer, writer, summary, options)
+        except KeyboardInterrupt:
+            summary.interrupted = True
+        except (BagError, RuntimeError, OSError) as error:
+            summary.error = str(error)
+        finally:
+            writer.finish()
+            if writer.error is not None and summary.error is None:
+                summary.error = writer.failure()
+            summary.wall_s = time.perf_counter() - started
+            summary.unpaired = dict(zip(topics, replayer.sync.unpaired()))
+            summary.output_counts = writer.counts
+    finally:
+        reader.close()
+    return summary
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Describe the command line."""
+    defaults = ReplayOptions()
+    parser = argparse.ArgumentParser(
+        prog="replay_bag", description=__doc__.split("\n\n")[0].replace("``", ""),
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    parser.add_argument("input_bag", help="rosbag2 folder with rectified pairs and camera_infos")
+    parser.add_argument("output_bag", help="new rosbag2 folder for the results")
+    engine = parser.add_argument_group("engine")
+    engine.add_argument("--weights", default="", help="checkpoint; empty = bundled default")
+    engine.add_argument("--device", default="auto", help="auto, cpu, cuda or cuda:N")
+    engine.add_argument("--precision", default="fp32", help="fp32, fp16 or bf16")
+    engine.add_argument("--iterations", type=int, default=8, help="refinement iterations")
+    engine.add_argument("--max-disparity", type=int, default=192,
+                        help="largest disparity in input px (> 192 scales the input)")
+    engine.add_argument("--pgcp-every", type=int, default=3, help="PGCP every K iterations")
+    engine.add_argument("--upsample-mode", default="consistency_guided",
+                        help="consistency_guided or standard")
+    engine.add_argument("--allow-random-weights", action="store_true",
+                        help="run untrained weights when none exist (numbers are meaningless)")
+    topics = parser.add_argument_group("topics")
+    topics.add_argument("--left-topic", default=defaults.left_topic)
+    topics.add_argument("--right-topic", default=defaults.right_topic)
+    topics.add_argument("--left-info-topic", default=defaults.left_info_topic)
+    topics.add_argument("--right-info-topic", default=defaults.right_info_topic)
+    topics.add_argument("--namespace", default=defaults.namespace,
+                        help="outputs go to <namespace>/disparity, /points2, ... as the node's")
+    sync = parser.add_argument_group("pairing")
+    sync.add_argument("--approximate", action="store_true",
+                      help="pair stamps that differ by less than --slop instead of exactly")
+    sync.add_argument("--slop", type=float, default=defaults.slop, help="seconds")
+    sync.add_argument("--queue-size", type=int, default=defaults.queue_size,
+                      help="messages kept per input while waiting for partners")
+    out = parser.add_argument_group("output")
+    out.add_argument("--no-copy-inputs", dest="copy_inputs", action="store_false",
+                     help="do not copy the input bag's topics into the output")
+    out.add_argument("--storage", choices=tuple(STORAGES), default=defaults.storage)
+    out.add_argument("--no-point-cloud", dest="point_cloud", action="store_false")
+    out.add_argument("--no-point-cloud-color", dest="point_cloud_color", action="store_false")
+    out.add_argument("--min-depth", type=float, default=defaults.min_depth, help="m")
+    out.add_argument("--max-depth", type=float, default=defaults.max_depth, help="m")
+    out.add_argument("--decimation", type=int, default=defaults.decimation,
+                     help="point cloud stride")
+    out.add_argument("--no-confidence", dest="confidence", action="store_false")
+    out.add_argument("--color", action="store_true", help="also write disparity/color")
+    out.add_argument("--confidence-threshold", type=float, default=0.0,
+                     help="pixels with lower confidence are written as invalid")
+    return parser
+
+
+def options_from_args(args) -> ReplayOptions:
+    """Map parsed arguments onto ReplayOptions, refusing inconsistent values."""
+    if args.approximate and not args.slop > 0:
+        raise ValueError(f"--slop must be > 0 seconds with --approximate, got {args.slop}")
+    if not args.min_depth < args.max_depth:
+        raise ValueError(f"--min-depth ({args.min_depth}) must be below --max-depth "
+                         f"({args.max_depth})")
+    if args.decimation < 1 or args.queue_size < 1:
+        raise ValueError("--decimation and --queue-size must be at least 1")
+    return ReplayOptions(
+        left_topic=args.left_topic, right_topic=args.right_topic,
+        left_info_topic=args.left_info_topic, right_info_topic=args.right_info_topic,
+        namespace=args.namespace, approximate=args.approximate, slop=args.slop,
+        queue_size=args.queue_size, copy_inputs=args.copy_inputs, storage=args.storage,
+        max_disparity=float(args.max_disparity),
+        confidence_threshold=args.confidence_threshold, point_cloud=args.point_cloud,
+        point_cloud_color=args.point_cloud_color, min_depth=args.min_depth,
+        max_depth=args.max_depth, decimation=args.decimation, confidence=args.confidence,
+        color=args.color)
+
+
+def build_engine(args):
+    """Build the real StereoEngine (imported here so --help never loads torch)."""
+    from ..inference import StereoEngine
+
+    return StereoEngine(
+        weights=args.weights, device=args.device, precision=args.precision,
+        iterations=args.iterations, max_disparity=args.max_disparity,
+        pgcp_every=args.pgcp_every, upsample_mode=args.upsample_mode,
+        allow_random_weights=args.allow_random_weights)
+
+
+def main(argv=None) -> int:
+    """Entry point of the ``replay_bag`` executable (exit 0 ok, 1 error, 130 Ctrl-C)."""
+    args = build_parser().parse_args(argv)
+    try:
+        options = options_from_args(args)
+        engine = build_engine(args)
+        print(f"replay_bag: engine on {engine.device} ({engine.precision})", file=sys.stderr)
+        summary = replay(args.input_bag, args.output_bag, engine, options)
+    except KeyboardInterrupt:
+        print("replay_bag: interrupted before the replay started; nothing written.",
+              file=sys.stderr)
+        return 130
+    except (BagError, ValueError, ImportError, RuntimeError, OSError) as error:
+        print(f"replay_bag: {type(error).__name__}: {error}", file=sys.stderr)
+        return 1
+    print(summary.report(args.output_bag))
+    if summary.interrupted:
+        return 130
+    return 1 if summary.error else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

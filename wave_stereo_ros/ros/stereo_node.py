@@ -1,0 +1,296 @@
+"""stereo_node: synchronised rectified stereo in, DisparityImage and PointCloud2 out.
+
+Threading: subscription callbacks only put the newest complete set into a one-item slot;
+a single worker thread decodes, runs the engine and publishes. A set that is still waiting
+when a newer one arrives is dropped and counted, so latency stays bounded at any input rate.
+Messages are built by wave_stereo_ros.pipeline (shared with the offline tools) and
+published as CDR bytes.
+"""
+
+import argparse
+import sys
+import threading
+import time
+from typing import Any, Callable, Dict
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.utilities import remove_ros_args
+from sensor_msgs.msg import Image, PointCloud2
+from stereo_msgs.msg import DisparityImage
+
+from wave_stereo_ros.msg import StereoInferenceInfo
+from wave_stereo_ros.pipeline import outputs
+from wave_stereo_ros.pipeline.errors import InputError
+from wave_stereo_ros.pipeline.stereo_set import decode_stereo_set, thresholded_disparity
+from wave_stereo_ros.pipeline.typestore import serialize
+
+from .frame_stats import FrameStats
+from .latest_slot import LatestSlot
+from .parameters import (
+    ENGINE_CONSTRUCTION,
+    ENGINE_SETTINGS,
+    INPUT_SETTINGS,
+    PARAMETERS,
+    cross_check,
+    engine_arguments,
+)
+from .stereo_inputs import INPUTS, StereoInputs
+
+ERROR_LOG_PERIOD_S = 5.0
+"""The same skip reason is logged at most once per period; diagnostics count every skip."""
+RECENT_ERROR_S = 10.0
+"""Diagnostics report WARN while the last skipped frame is younger than this."""
+DIAGNOSTICS_PERIOD_S = 1.0
+WORKER_JOIN_TIMEOUT_S = 10.0
+
+
+def build_engine(**arguments):
+    """Construct the real StereoEngine.
+
+    Imported here so that torch loads only when a real engine is wanted: start-up errors in
+    parameters surface at once, and nodes built with another factory never pay for it.
+    """
+    from wave_stereo_ros.inference import StereoEngine
+
+    return StereoEngine(**arguments)
+
+
+class StereoNode(Node):
+    """The stereo_node ROS 2 node; `engine_factory(**engine_arguments)` builds the engine."""
+
+    def __init__(self, engine_factory: Callable[..., Any] = build_engine, **node_options):
+        """Declare parameters, build the engine, then start publishers, inputs and worker.
+
+        Raises (for main() to report) when a parameter is inconsistent or the engine cannot
+        be built, e.g. a missing weights file or an unavailable device.
+        """
+        super().__init__('stereo_node', **node_options)
+        for spec in PARAMETERS:
+            self.declare_parameter(spec.name, spec.default, spec.descriptor())
+        settings = {spec.name: self.get_parameter(spec.name).value for spec in PARAMETERS}
+        problem = cross_check(settings)
+        if problem is not None:
+            raise ValueError(problem)
+        self._settings: Dict[str, Any] = settings
+        self._engine_factory = engine_factory
+        self._engine = engine_factory(**engine_arguments(settings))
+        self._engine_lock = threading.Lock()
+        self._slot = LatestSlot()
+        self._stats = FrameStats()
+        self._last_logged: Dict[str, float] = {}
+
+        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        self._disparity_pub = self.create_publisher(DisparityImage, 'disparity', reliable)
+        self._cloud_pub = self.create_publisher(PointCloud2, 'points2', reliable)
+        self._color_pub = self.create_publisher(Image, 'disparity/color', reliable)
+        self._confidence_pub = self.create_publisher(Image, 'confidence', reliable)
+        self._info_pub = self.create_publisher(StereoInferenceInfo, '~/inference_info',
+                                               reliable)
+        self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', reliable)
+
+        self._inputs = self._subscribe(settings)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
+        self._worker = threading.Thread(target=self._work, name='stereo_inference', daemon=True)
+        self._worker.start()
+        self.get_logger().info(
+            f'ready: engine on {self._engine.device} ({self._engine.precision}), '
+            f'{"approximate" if settings["approximate_sync"] else "exact"} sync via '
+            f'{self._inputs.implementation}')
+
+    @property
+    def dropped_frames(self) -> int:
+        """Complete sets replaced by a newer one before the worker could take them."""
+        return self._slot.dropped
+
+    def destroy_node(self):
+        """Stop the worker before the publishers it uses disappear."""
+        self._slot.close()
+        self._worker.join(WORKER_JOIN_TIMEOUT_S)
+        super().destroy_node()
+
+    # Inputs -----------------------------------------------------------------------------
+
+    def _subscribe(self, settings: Dict[str, Any]) -> StereoInputs:
+        return StereoInputs(self, self._hand_off, approximate=settings['approximate_sync'],
+                            slop=settings['slop'], queue_size=settings['queue_size'],
+                            reliable=settings['reliable_qos'])
+
+    def _hand_off(self, left_image, right_image, left_info, right_info):
+        """Pass the set to the worker; this runs under the synchroniser's lock."""
+        self._slot.put((time.monotonic(), left_image, right_image, left_info, right_info))
+
+    # Parameters -------------------------------------------------------------------------
+
+    def _on_set_parameters(self, parameters) -> SetParametersResult:
+        """Apply a change only if it is consistent and the engine accepts it."""
+        changed = {parameter.name: parameter.value for parameter in parameters}
+        candidate = {**self._settings, **changed}
+        problem = cross_check(candidate)
+        if problem is not None:
+            return SetParametersResult(successful=False, reason=problem)
+        try:
+            self._apply_to_engine(changed, candidate)
+        except Exception as error:  # any engine refusal becomes the rejection's reason
+            return SetParametersResult(successful=False,
+                                       reason=f'{type(error).__name__}: {error}')
+        self._settings = candidate
+        if any(name in changed for name in INPUT_SETTINGS):
+            self._inputs.destroy()
+            self._inputs = self._subscribe(candidate)
+        return SetParametersResult(successful=True)
+
+    def _apply_to_engine(self, changed: Dict[str, Any], candidate: Dict[str, Any]) -> None:
+        if any(name in changed for name in ENGINE_CONSTRUCTION):
+            engine = self._engine_factory(**engine_arguments(candidate))
+            with self._engine_lock:
+                self._engine = engine
+            return
+        settings = {name: candidate[name] for name in ENGINE_SETTINGS if name in changed}
+        if settings:
+            with self._engine_lock:
+                self._engine.configure(**settings)
+
+    # Worker -----------------------------------------------------------------------------
+
+    def _work(self):
+        while (item := self._slot.take()) is not None:
+            try:
+                self._process(*item)
+            except Exception as error:  # whatever breaks one frame must not end the worker
+                self._skip(f'building or publishing outputs failed '
+                           f'({type(error).__name__}): {error}')
+
+    def _process(self, arrived, left_image, right_image, left_info, right_info):
+        started = time.perf_counter()
+        settings = self._settings
+        try:
+            left, right, camera = decode_stereo_set(left_image, right_image, left_info,
+                                                    right_info)
+        except InputError as error:
+            self._skip(str(error))
+            return
+        decode_ms = (time.perf_counter() - started) * 1e3
+        try:
+            with self._engine_lock:
+                result = self._engine.infer(left, right, color_order='rgb')
+        except Exception as error:  # engine failures (CUDA OOM too) skip the frame only
+            self._skip(f'inference failed ({type(error).__name__}): {error}')
+            return
+        if result.disparity.shape != left.shape[:2]:
+            self._skip(f'engine returned a {result.disparity.shape} disparity for a '
+                       f'{left.shape[:2]} image; its results must be at the input resolution')
+            return
+
+        header = outputs.copy_header(left_image.header)
+        disparity = thresholded_disparity(result, settings['confidence_threshold'])
+        search_range = outputs.DisparityRange(0.0, float(settings['max_disparity']))
+        self._disparity_pub.publish(serialize(
+            outputs.disparity_image(header, disparity, camera, search_range)))
+
+        cloud_started = time.perf_counter()
+        if settings['publish_point_cloud'] and self._cloud_pub.get_subscription_count() > 0:
+            self._cloud_pub.publish(serialize(outputs.point_cloud(
+                header, disparity, camera,
+                rgb=left if settings['point_cloud.use_color'] else None,
+                min_depth=settings['point_cloud.min_depth'],
+                max_depth=settings['point_cloud.max_depth'],
+                decimation=settings['point_cloud.decimation'])))
+        point_cloud_ms = (time.perf_counter() - cloud_started) * 1e3
+        if self._color_pub.get_subscription_count() > 0:
+            self._color_pub.publish(serialize(
+                outputs.color_image(header, disparity, search_range)))
+        if self._confidence_pub.get_subscription_count() > 0:
+            self._confidence_pub.publish(serialize(
+                outputs.confidence_image(header, result.confidence)))
+
+        self._info_pub.publish(serialize(outputs.inference_info(
+            header, result, decode_ms=decode_ms, point_cloud_ms=point_cloud_ms,
+            total_ms=(time.perf_counter() - started) * 1e3, dropped_frames=self._slot.dropped)))
+        self._stats.record_frame((time.monotonic() - arrived) * 1e3)
+
+    def _skip(self, reason: str) -> None:
+        """Count a skipped frame and log why, at most once per period for the same reason."""
+        self._stats.record_skip(reason)
+        now = time.monotonic()
+        self._last_logged = {text: at for text, at in self._last_logged.items()
+                             if now - at < ERROR_LOG_PERIOD_S}
+        if reason not in self._last_logged:
+            self._last_logged[reason] = now
+            self.get_logger().error(f'skipping frame: {reason}')
+
+    # Diagnostics ------------------------------------------------------------------------
+
+    def _publish_diagnostics(self):
+        stats = self._stats
+        since_error = stats.seconds_since_error()
+        recent_error = since_error is not None and since_error < RECENT_ERROR_S
+        values = {
+            'rate_hz': f'{stats.rate_hz():.2f}',
+            **{f'latency_{name}_ms': f'{value:.1f}'
+               for name, value in stats.latency_percentiles_ms().items()},
+            'processed_frames': str(stats.processed),
+            'dropped_frames': str(self._slot.dropped),
+            'skipped_frames': str(stats.skipped),
+            'device': str(self._engine.device),
+            'precision': str(self._engine.precision),
+            'synchronizer': self._inputs.implementation,
+            'last_error': stats.last_error,
+        }
+        unpaired = self._inputs.unpaired_messages()
+        if unpaired is not None:
+            values['unpaired_messages'] = str(unpaired)
+        status = DiagnosticStatus(
+            level=DiagnosticStatus.WARN if recent_error else DiagnosticStatus.OK,
+            name=f'{self.get_fully_qualified_name()}: stereo matching',
+            message=f'skipping frames: {stats.last_error}' if recent_error else 'running',
+            hardware_id=str(self._engine.device),
+            values=[KeyValue(key=key, value=value) for key, value in values.items()])
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = self.get_clock().now().to_msg()
+        self._diagnostics_pub.publish(array)
+
+
+def _parse_command_line(args) -> None:
+    """Answer --help (topics and parameters) and refuse unknown non-ROS arguments."""
+    parameters = '\n'.join(f'  {spec.name} (default {spec.default!r}): {spec.description}'
+                           for spec in PARAMETERS)
+    parser = argparse.ArgumentParser(
+        prog='stereo_node', formatter_class=argparse.RawDescriptionHelpFormatter,
+        description='WAVE-Stereo disparity and point clouds from rectified stereo.',
+        epilog=f'inputs: {", ".join(topic for topic, _ in INPUTS)}\n'
+               'outputs: disparity, points2, disparity/color, confidence, '
+               '~/inference_info, /diagnostics\n'
+               f'parameters (--ros-args -p name:=value):\n{parameters}')
+    parser.parse_args(remove_ros_args(args)[1:])
+
+
+def main(args=None):
+    """Run the node; a start-up failure ends with one clear message and exit status 1."""
+    _parse_command_line(sys.argv if args is None else args)
+    rclpy.init(args=args)
+    try:
+        node = StereoNode()
+    except Exception as error:  # start-up problems are user errors: no traceback
+        rclpy.logging.get_logger('stereo_node').fatal(
+            f'cannot start: {type(error).__name__}: {error}')
+        rclpy.try_shutdown()
+        raise SystemExit(1)
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    try:
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,109 @@
+"""Score network weights and OpenCV StereoSGBM side by side on the bundled Motorcycle pair.
+
+``python -m wave_stereo_ros.training.compare_sgbm [--weights PATH] [--json OUT]``
+
+Full resolution of the bundled pair (500×741), over every pixel with ground truth. Holes
+(invalid or missing predictions) are scored as disparity 0, so they count as errors in
+bad-1/2/3 and add their full error to EPE: the convention of the issue's SGBM reference
+(bad-3 24.6 %, EPE 6.10 px). Motorcycle is the held-out check: nothing here feeds training.
+"""
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Dict, Sequence
+
+import cv2
+import numpy as np
+
+from ..inference import DEFAULT_WEIGHTS, StereoEngine
+from ..offline.metrics import error_counts
+from ..offline.sample import load_motorcycle
+
+# The issue's reference run: 3-way mode, 128 disparities, 5×5 blocks, P1/P2 for 3 channels.
+SGBM_SETTINGS = dict(minDisparity=0, numDisparities=128, blockSize=5, P1=8 * 3 * 25,
+                     P2=32 * 3 * 25, uniquenessRatio=10, speckleWindowSize=100, speckleRange=2,
+                     disp12MaxDiff=1, mode=cv2.STEREO_SGBM_MODE_SGBM_3WAY)
+
+
+def sgbm_disparity(left_rgb: np.ndarray, right_rgb: np.ndarray) -> np.ndarray:
+    """Run StereoSGBM with the reference settings; holes (no match) are NaN."""
+    matcher = cv2.StereoSGBM_create(**SGBM_SETTINGS)
+    raw = matcher.compute(cv2.cvtColor(left_rgb, cv2.COLOR_RGB2BGR),
+                          cv2.cvtColor(right_rgb, cv2.COLOR_RGB2BGR))
+    disparity = raw.astype(np.float32) / 16.0  # OpenCV returns fixed-point 1/16 px
+    disparity[raw < SGBM_SETTINGS["minDisparity"] * 16] = np.nan
+    return disparity
+
+
+def score_with_holes_as_zero(disparity: np.ndarray, ground_truth: np.ndarray) -> Dict:
+    """bad-1/2/3 (%), EPE (px) and density (%) with holes scored as 0 disparity."""
+    density = 100.0 * np.isfinite(disparity)[np.isfinite(ground_truth)].mean()
+    filled = np.where(np.isfinite(disparity), disparity, 0.0).astype(np.float32)
+    metrics = error_counts(filled, ground_truth).metrics()
+    return {"bad1": metrics["bad1"], "bad2": metrics["bad2"], "bad3": metrics["bad3"],
+            "epe": metrics["epe"], "density": density, "pixels": metrics["pixels"]}
+
+
+def compare(weights=None, device: str = "auto", iterations: Sequence[int] = (8,)) -> Dict:
+    """Score the network (``weights``; None = bundled default) and SGBM on Motorcycle.
+
+    ``wave_stereo`` holds one row per entry of ``iterations`` (GRU iterations at inference).
+    """
+    sample = load_motorcycle()
+    rows = []
+    for count in iterations:
+        engine = StereoEngine(weights=weights, device=device, iterations=count)
+        started = time.perf_counter()
+        result = engine.infer(sample.left_rgb, sample.right_rgb)
+        rows.append({**score_with_holes_as_zero(result.disparity, sample.disparity),
+                     "seconds": time.perf_counter() - started, "iterations": count,
+                     "device": engine.device, "weights": str(weights or DEFAULT_WEIGHTS)})
+    started = time.perf_counter()
+    sgbm = sgbm_disparity(sample.left_rgb, sample.right_rgb)
+    sgbm_seconds = time.perf_counter() - started
+    return {"wave_stereo": rows,
+            "sgbm": {**score_with_holes_as_zero(sgbm, sample.disparity),
+                     "seconds": sgbm_seconds}}
+
+
+def format_table(scores: Dict) -> str:
+    """Render the side-by-side Markdown table used in the report and the model card."""
+    lines = ["| method | bad-1 % | bad-2 % | bad-3 % | EPE px | density % |",
+             "|---|---|---|---|---|---|"]
+    named = [(f"WAVE-Stereo, {row['iterations']} iterations", row)
+             for row in scores["wave_stereo"]]
+    named.append(("OpenCV StereoSGBM (reference settings)", scores["sgbm"]))
+    for name, s in named:
+        lines.append(f"| {name} | {s['bad1']:.1f} | {s['bad2']:.1f} | {s['bad3']:.1f} | "
+                     f"{s['epe']:.2f} | {s['density']:.1f} |")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    """Print the comparison table (and write JSON if asked)."""
+    parser = argparse.ArgumentParser(prog="python -m wave_stereo_ros.training.compare_sgbm",
+                                     description=__doc__.split("\n\n")[0])
+    parser.add_argument("--weights", default=None,
+                        help=f"checkpoint to score (default: {DEFAULT_WEIGHTS})")
+    parser.add_argument("--device", default="auto")
+    parser.add_argument("--iterations", type=int, nargs="+", default=[8],
+                        help="GRU iterations at inference (several: one row each)")
+    parser.add_argument("--json", type=Path, default=None, help="also write the scores here")
+    args = parser.parse_args(argv)
+    try:
+        scores = compare(args.weights, args.device, args.iterations)
+    except (ValueError, RuntimeError) as exc:
+        print(f"compare_sgbm: error: {exc}", file=sys.stderr)
+        return 1
+    print("Middlebury 2014 Motorcycle, 500x741, all pixels with ground truth, holes = 0")
+    print(format_table(scores))
+    if args.json is not None:
+        args.json.write_text(json.dumps(scores, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,170 @@
+"""Turn a training run into the bundled default weights and their model card.
+
+``python -m wave_stereo_ros.training.export_default --run runs/default``
+
+1. reads the run's latest resumable checkpoint (``RUN/last.pth``, or ``--checkpoint``);
+2. writes ``wave_stereo_ros/weights/default.pth``: fp16 state_dict + config via the model's
+   ``save_checkpoint``, plus a ``training`` record (steps, seed, data, wall time);
+3. scores it against OpenCV StereoSGBM on the held-out Motorcycle pair (``compare_sgbm``);
+4. writes ``MODEL_CARD.md`` beside it from the run's logs and those scores.
+
+A later session continues training from the committed file with
+``train --init-weights wave_stereo_ros/weights/default.pth`` (a warm restart: new optimiser
+and schedule); an exact continuation needs the run's full ``last.pth`` and ``--resume``.
+"""
+
+import argparse
+import csv
+import json
+import platform
+import sys
+from pathlib import Path
+from typing import Dict, List, Optional
+
+import torch
+
+from ..inference import DEFAULT_WEIGHTS
+from ..model import CheckpointError, WaveStereo, WaveStereoConfig, read_checkpoint, save_checkpoint
+from ..model.checkpoint import load_state
+from .compare_sgbm import compare, format_table
+from .train import LAST_CHECKPOINT
+
+MAX_BYTES = 16 * 1024 * 1024
+
+
+def export_weights(checkpoint: Path, out: Path, hardware: str) -> Dict:
+    """Write the fp16 weights file and return the training record stored in it."""
+    state, meta = read_checkpoint(checkpoint)
+    if "config" not in meta:
+        raise ValueError(f"{checkpoint} has no config; export a checkpoint written by train")
+    model = WaveStereo(WaveStereoConfig.from_dict(meta["config"]))
+    load_state(model, state, checkpoint)
+    args = meta.get("args", {})
+    record = {
+        "step": int(meta.get("step", 0)),
+        "wall_seconds": float(meta.get("wall_seconds", 0.0)),
+        "world_size": int(meta.get("world_size", 1)),
+        "hardware": hardware,
+        "source_checkpoint": str(checkpoint),
+        **{k: args[k] for k in ("seed", "dataset", "steps", "batch_size", "crop", "train_iters",
+                                "lr", "pct_start", "weight_decay", "clip", "edge_weight",
+                                "init_weights") if k in args},
+    }
+    record["dataset"] = record.get("dataset") or ["synthetic"]
+    save_checkpoint(out, model, dtype=torch.float16, training=record)
+    size = out.stat().st_size
+    if size > MAX_BYTES:
+        raise ValueError(f"{out} is {size / 2**20:.1f} MiB, over the 16 MiB package limit")
+    record["file_mib"] = size / 2**20
+    return record
+
+
+def read_csv(path: Path) -> List[Dict[str, float]]:
+    """Read a run log as floats (missing file: no rows)."""
+    if not path.exists():
+        return []
+    with path.open(newline="") as handle:
+        return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(handle)]
+
+
+def model_card(record: Dict, scores: Dict, train_rows, val_rows) -> str:
+    """Compose MODEL_CARD.md: what the weights are, how they were made, how good they are."""
+    recent = train_rows[-5:]
+    def mean(key):
+        return sum(r[key] for r in recent) / len(recent) if recent else float("nan")
+    beats = scores["wave_stereo"][0]["bad3"] < scores["sgbm"]["bad3"]
+    crop = record.get("crop", ["?", "?"])
+    lines = [
+        "# WAVE-Stereo default weights (`default.pth`)",
+        "",
+        "Trained by this package's own pipeline (`wave_stereo_ros.training.train`) from random "
+        "initialisation, on the procedural synthetic dataset only (`training/synthetic.py`: "
+        "planar layers textured with scikit-image sample photographs; no download). The "
+        "Middlebury Motorcycle pair was never used for training or tuning.",
+        "",
+        "## Training",
+        "",
+        f"- data: {', '.join(record['dataset'])}",
+        f"- steps: {record['step']} of a {record.get('steps', '?')}-step OneCycle schedule, "
+        f"batch {record.get('batch_size', '?')} × {record['world_size']} process(es), "
+        f"crop {crop[0]}×{crop[1]}, {record.get('train_iters', '?')} GRU iterations in "
+        f"training",
+        f"- optimiser: AdamW, peak lr {record.get('lr', '?')}, weight decay "
+        f"{record.get('weight_decay', '?')}, gradient clip {record.get('clip', '?')}, "
+        f"edge-loss weight {record.get('edge_weight', 0.0)}",
+        f"- initial weights: {record.get('init_weights') or 'random'}",
+        f"- seed: {record.get('seed', '?')}",
+        f"- wall time: {record['wall_seconds'] / 60:.1f} min on {record['hardware']}",
+        f"- file: fp16 state_dict + config, {record['file_mib']:.1f} MiB",
+        f"- last logged training loss (mean of the last {len(recent)} log rows): "
+        f"{mean('loss'):.2f}; training EPE {mean('epe'):.2f} px",
+    ]
+    if val_rows:
+        last = val_rows[-1]
+        lines.append(f"- held-out synthetic scenes at step {int(last['step'])}: EPE "
+                     f"{last['epe']:.2f} px, bad-3 {last['bad3']:.1f} %")
+    lines += [
+        "",
+        "## Quality on the held-out Motorcycle pair",
+        "",
+        "Middlebury 2014 Motorcycle as bundled with scikit-image (500×741), every pixel with "
+        "ground truth, holes scored as disparity 0 (the convention of the SGBM reference, "
+        "bad-3 24.6 %, EPE 6.10 px). Reproduce with "
+        "`python -m wave_stereo_ros.training.compare_sgbm`.",
+        "",
+        format_table(scores),
+        "",
+        f"The engine's default is {scores['wave_stereo'][0]['iterations']} iterations "
+        "(first row), which decides the bar.",
+        "",
+        ("These weights beat the SGBM bad-3 bar." if beats else
+         "**These weights do not reach the SGBM bad-3 bar.** They come from a short CPU run; "
+         "train longer (GPU, larger crops, real datasets through `--dataset`) or load the "
+         "authors' released `zeroshot.pth` through the engine's `weights` parameter for "
+         "real use."),
+        "",
+        "## Continuing training",
+        "",
+        "`python -m wave_stereo_ros.training.train --init-weights "
+        "wave_stereo_ros/weights/default.pth --out runs/next ...` continues from these weights "
+        "(new optimiser and schedule).",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    """Export, evaluate and document the latest checkpoint of a run."""
+    parser = argparse.ArgumentParser(prog="python -m wave_stereo_ros.training.export_default",
+                                     description=__doc__.split("\n\n")[0])
+    parser.add_argument("--run", type=Path, default=Path("runs/default"),
+                        help="training run folder (its last.pth and CSV logs are used)")
+    parser.add_argument("--checkpoint", type=Path, default=None,
+                        help=f"checkpoint to export (default: RUN/{LAST_CHECKPOINT})")
+    parser.add_argument("--out", type=Path, default=DEFAULT_WEIGHTS)
+    parser.add_argument("--hardware", default=f"{platform.processor() or platform.machine()} "
+                                               "CPU, 1 thread")
+    parser.add_argument("--device", default="cpu", help="device for the evaluation")
+    args = parser.parse_args(argv)
+    checkpoint = args.checkpoint or args.run / LAST_CHECKPOINT
+    try:
+        record = export_weights(checkpoint, args.out, args.hardware)
+        # The engine default (8) decides the bar; the training count is shown beside it.
+        iterations = [8] + [n for n in [record.get("train_iters")] if n and n != 8]
+        scores = compare(args.out, device=args.device, iterations=iterations)
+    except (ValueError, CheckpointError, RuntimeError) as exc:
+        print(f"export_default: error: {exc}", file=sys.stderr)
+        return 1
+    card = model_card(record, scores, read_csv(args.run / "train.csv"),
+                      read_csv(args.run / "val.csv"))
+    args.out.with_name("MODEL_CARD.md").write_text(card)
+    args.out.with_name("metrics.json").write_text(json.dumps(
+        {"training": record, "motorcycle": scores}, indent=2))
+    print(f"export_default: wrote {args.out} ({record['file_mib']:.1f} MiB, step "
+          f"{record['step']}) and {args.out.with_name('MODEL_CARD.md')}")
+    print(format_table(scores))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

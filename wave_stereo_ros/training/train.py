@@ -1,0 +1,458 @@
+"""Train WAVE-Stereo with the paper's recipe on one CPU, one GPU, or many through torchrun.
+
+Single process::
+
+    python -m wave_stereo_ros.training.train --out runs/demo --dataset synthetic
+
+Many GPUs or nodes: the same script under ``torchrun`` (it reads RANK/WORLD_SIZE/LOCAL_RANK)::
+
+    torchrun --nnodes 2 --nproc_per_node 8 --rdzv_backend c10d \
+        --rdzv_endpoint HOST:29500 -m wave_stereo_ros.training.train --out runs/big ...
+
+Each process owns one device (nccl on CUDA, gloo on CPU) and one DistributedSampler shard;
+only rank 0 writes logs and checkpoints. ``--batch-size`` is per process. A run stopped by
+SIGTERM/SIGINT or ``--max-minutes`` saves a resumable checkpoint first.
+"""
+
+import argparse
+import csv
+import math
+import os
+import signal
+import sys
+import time
+from contextlib import nullcontext
+from pathlib import Path
+from typing import Dict, List, Optional
+
+import numpy as np
+import torch
+import torch.distributed as dist
+import torch.nn.functional as F
+from torch.nn.parallel import DistributedDataParallel
+from torch.utils.data import DataLoader, DistributedSampler
+
+from ..inference.preprocess import IMAGENET_MEAN, IMAGENET_STD, crop_padding, padding_for
+from ..model import (
+    CheckpointError,
+    WaveStereo,
+    WaveStereoConfig,
+    read_checkpoint,
+    save_checkpoint,
+)
+from ..model.checkpoint import load_state
+from ..offline.metrics import error_counts
+from .augment import AugmentConfig
+from .data import TrainingMixture, build_source, synthetic_config_for
+from .loss import sequence_loss
+from .synthetic import SyntheticStereoDataset
+
+LAST_CHECKPOINT = "last.pth"
+VALIDATION_SEED_OFFSET = 1_000_003  # keeps validation scenes disjoint from training scenes
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Define the command line; defaults are the paper's recipe."""
+    p = argparse.ArgumentParser(prog="train", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--out", type=Path, required=True, help="run folder (logs, checkpoints)")
+    p.add_argument("--dataset", action="append", default=None, metavar="SPEC",
+                   help="synthetic[:WEIGHT] or FORMAT:PATH[:WEIGHT], FORMAT one of the offline "
+                        "readers (sceneflow, kitti2012, kitti2015, middlebury, eth3d, booster); "
+                        "repeat to mix. Default: synthetic")
+    p.add_argument("--steps", type=int, default=200_000, help="total optimiser steps")
+    p.add_argument("--batch-size", type=int, default=8, help="pairs per process and step")
+    p.add_argument("--crop", type=int, nargs=2, default=(320, 720), metavar=("H", "W"))
+    p.add_argument("--train-iters", type=int, default=12, help="GRU iterations in training")
+    p.add_argument("--lr", type=float, default=1e-4, help="OneCycleLR peak learning rate")
+    p.add_argument("--pct-start", type=float, default=0.01, help="OneCycleLR warm-up share")
+    p.add_argument("--weight-decay", type=float, default=1e-5)
+    p.add_argument("--clip", type=float, default=0.1, help="gradient-norm clipping")
+    p.add_argument("--edge-weight", type=float, default=0.0,
+                   help="weight of the release's optional edge (gradient) loss")
+    p.add_argument("--epoch-samples", type=int, default=100_000,
+                   help="items per epoch of the mixture (per epoch reshuffled)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--workers", type=int, default=2, help="DataLoader workers per process")
+    p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: default)")
+    p.add_argument("--device", default="auto", help="auto, cpu, cuda or cuda:N")
+    p.add_argument("--amp", choices=("auto", "on", "off"), default="auto",
+                   help="mixed precision (auto: on for CUDA)")
+    p.add_argument("--init-weights", type=Path, default=None,
+                   help="start from these weights (fine-tuning a released checkpoint or ours); "
+                        "fresh optimiser and schedule")
+    p.add_argument("--resume", default=None,
+                   help="continue a run: a checkpoint path or 'auto' (OUT/last.pth if present)")
+    p.add_argument("--freeze-bn", action="store_true",
+                   help="keep BatchNorm statistics fixed (small batches when fine-tuning)")
+    p.add_argument("--save-every", type=int, default=1000, help="checkpoint period (steps)")
+    p.add_argument("--log-every", type=int, default=10, help="CSV/TensorBoard period (steps)")
+    p.add_argument("--val-every", type=int, default=0,
+                   help="evaluate on held-out synthetic scenes every N steps (0: never)")
+    p.add_argument("--val-samples", type=int, default=8)
+    p.add_argument("--max-minutes", type=float, default=0.0,
+                   help="pause (with a checkpoint) after this wall time; 0: no limit")
+    p.add_argument("--stop-at", type=int, default=0,
+                   help="pause (with a checkpoint) at this global step, e.g. to split a run "
+                        "over sessions; 0: run to --steps")
+    return p
+
+
+class Distributed:
+    """Process-group membership from torchrun's environment (a group of one otherwise)."""
+
+    def __init__(self, device_arg: str):
+        """Join the process group if torchrun started us and pick this rank's device."""
+        self.world = int(os.environ.get("WORLD_SIZE", "1"))
+        self.rank = int(os.environ.get("RANK", "0"))
+        local_rank = int(os.environ.get("LOCAL_RANK", "0"))
+        if device_arg == "auto":
+            device_arg = "cuda" if torch.cuda.is_available() else "cpu"
+        if device_arg == "cuda":
+            device_arg = f"cuda:{local_rank}"
+        self.device = torch.device(device_arg)
+        if self.device.type == "cuda":
+            torch.cuda.set_device(self.device)
+        if self.world > 1 and not dist.is_initialized():
+            dist.init_process_group("nccl" if self.device.type == "cuda" else "gloo")
+
+    @property
+    def main(self) -> bool:
+        """Whether this process logs and saves (rank 0)."""
+        return self.rank == 0
+
+    def mean(self, value: torch.Tensor) -> torch.Tensor:
+        """Average a scalar over all processes (for logging only)."""
+        if self.world > 1:
+            value = value.detach().clone()
+            dist.all_reduce(value)
+            value /= self.world
+        return value
+
+    def any(self, flag: bool) -> bool:
+        """Whether any process raised ``flag``, so all of them pause at the same step."""
+        if self.world == 1:
+            return flag
+        value = torch.tensor([float(flag)], device=self.device)
+        dist.all_reduce(value, op=dist.ReduceOp.MAX)
+        return bool(value.item())
+
+    def close(self):
+        """Leave the process group."""
+        if dist.is_initialized():
+            dist.destroy_process_group()
+
+
+def network_input(images: torch.Tensor) -> torch.Tensor:
+    """uint8 B×3×H×W RGB → ImageNet-normalised floats, padded top/right to multiples of 32.
+
+    The padding is the release's (edge replication); :func:`crop_padding` with
+    ``padding_for`` of the crop undoes it on the predictions, so crops such as the paper's
+    320×720 need not be multiples of 32.
+    """
+    mean = torch.tensor(IMAGENET_MEAN, device=images.device).view(1, 3, 1, 1)
+    std = torch.tensor(IMAGENET_STD, device=images.device).view(1, 3, 1, 1)
+    x = (images.float() / 255.0 - mean) / std
+    pad = padding_for(tuple(x.shape[-2:]))
+    return F.pad(x, (0, pad[1], pad[0], 0), mode="replicate") if any(pad) else x
+
+
+def build_model(args, config: Optional[WaveStereoConfig] = None) -> WaveStereo:
+    """Create the network, taking architecture and weights from --init-weights if given."""
+    state = None
+    if args.init_weights is not None:
+        state, meta = read_checkpoint(args.init_weights)
+        if config is None and "config" in meta:
+            config = WaveStereoConfig.from_dict(meta["config"])
+    config = config or WaveStereoConfig()
+    config.train_iters = args.train_iters
+    model = WaveStereo(config)
+    if state is not None:
+        load_state(model, state, args.init_weights)
+    return model
+
+
+def build_optimiser(model, args):
+    """AdamW with a OneCycle schedule over the whole run, as in the paper."""
+    optimiser = torch.optim.AdamW(model.parameters(), lr=args.lr,
+                                  weight_decay=args.weight_decay, eps=1e-8)
+    scheduler = torch.optim.lr_scheduler.OneCycleLR(
+        optimiser, args.lr, total_steps=args.steps + 1, pct_start=args.pct_start,
+        cycle_momentum=False, anneal_strategy="linear")
+    return optimiser, scheduler
+
+
+def rng_state(device: torch.device) -> Dict[str, torch.Tensor]:
+    """Torch RNG states (the data itself is seeded per item and needs none)."""
+    state = {"cpu": torch.get_rng_state()}
+    if device.type == "cuda":
+        state["cuda"] = torch.cuda.get_rng_state(device)
+    return state
+
+
+def save_resumable(path: Path, model, optimiser, scheduler, scaler, step: int, args,
+                   device: torch.device, wall_seconds: float):
+    """Write everything needed to continue exactly here, atomically (tmp file + rename)."""
+    run_args = {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()}
+    run_args["crop"] = list(args.crop)
+    tmp = path.with_suffix(".tmp")
+    save_checkpoint(tmp, model, optimiser=optimiser.state_dict(),
+                    scheduler=scheduler.state_dict(), scaler=scaler.state_dict(), step=step,
+                    rng=rng_state(device), args=run_args, wall_seconds=wall_seconds,
+                    world_size=dist.get_world_size() if dist.is_initialized() else 1)
+    os.replace(tmp, path)
+
+
+def load_resumable(path: Path, model, optimiser, scheduler, scaler, device: torch.device):
+    """Restore a run saved by :func:`save_resumable`; returns (step, wall seconds so far)."""
+    state, meta = read_checkpoint(path)
+    missing = [k for k in ("optimiser", "scheduler", "step") if k not in meta]
+    if missing:
+        raise ValueError(f"{path} is a weights file, not a resumable run checkpoint (no "
+                         f"{', '.join(missing)}); use --init-weights to start from it instead")
+    if meta["scheduler"]["total_steps"] != scheduler.total_steps:
+        raise ValueError(f"{path} was saved by a run of {meta['scheduler']['total_steps'] - 1} "
+                         f"steps; resume with the same --steps (or --init-weights to restart)")
+    load_state(model, state, path)
+    optimiser.load_state_dict(meta["optimiser"])
+    scheduler.load_state_dict(meta["scheduler"])
+    scaler.load_state_dict(meta["scaler"])
+    torch.set_rng_state(meta["rng"]["cpu"])
+    if device.type == "cuda" and "cuda" in meta["rng"]:
+        torch.cuda.set_rng_state(meta["rng"]["cuda"], device)
+    return int(meta["step"]), float(meta.get("wall_seconds", 0.0))
+
+
+class RunLog:
+    """CSV (always) and TensorBoard (when installed) scalars, written by rank 0 only."""
+
+    def __init__(self, folder: Path):
+        """Open (append to) the run's CSV files and a TensorBoard writer if available."""
+        self.folder = folder
+        try:
+            from torch.utils.tensorboard import SummaryWriter
+            self.tensorboard = SummaryWriter(str(folder / "tensorboard"))
+        except ImportError:
+            self.tensorboard = None
+
+    def write(self, name: str, row: Dict[str, float]):
+        """Append one row to ``<name>.csv`` and mirror it as ``name/key`` scalars."""
+        path = self.folder / f"{name}.csv"
+        new = not path.exists()
+        with path.open("a", newline="") as handle:
+            writer = csv.DictWriter(handle, fieldnames=list(row))
+            if new:
+                writer.writeheader()
+            writer.writerow(row)
+        if self.tensorboard is not None:
+            for key, value in row.items():
+                if key != "step":
+                    self.tensorboard.add_scalar(f"{name}/{key}", value, row["step"])
+
+    def close(self):
+        """Flush TensorBoard."""
+        if self.tensorboard is not None:
+            self.tensorboard.close()
+
+
+def batch_metrics(prediction: torch.Tensor, ground_truth, valid, max_disp) -> Dict[str, float]:
+    """EPE and bad-3 of the final prediction over supervised pixels (for the log)."""
+    mask = valid & (ground_truth > 0) & (ground_truth < max_disp)
+    if not mask.any():
+        return {"epe": float("nan"), "bad3": float("nan")}
+    error = (prediction.detach().float() - ground_truth).abs()[mask]
+    return {"epe": error.mean().item(), "bad3": 100.0 * (error > 3).float().mean().item()}
+
+
+@torch.no_grad()
+def validate(model: WaveStereo, args, device) -> Dict[str, float]:
+    """Score the model on held-out synthetic scenes (never on the Motorcycle check)."""
+    crop_h, crop_w = args.crop
+    scenes = SyntheticStereoDataset(args.val_samples, synthetic_config_for(args.crop),
+                                    args.seed + VALIDATION_SEED_OFFSET)
+    was_training = model.training
+    model.eval()
+    total = None
+    for index in range(len(scenes)):
+        left, right, disparity, _ = scenes[index]
+        window = (slice(0, crop_h), slice(0, crop_w))
+        tensors = [torch.from_numpy(np.ascontiguousarray(v[window])).permute(2, 0, 1)[None]
+                   for v in (left, right)]
+        pred = model(network_input(tensors[0].to(device)), network_input(tensors[1].to(device)))
+        final = crop_padding(pred.disparity, padding_for(tuple(args.crop)))
+        counts = error_counts(final[0, 0].float().cpu().numpy(), disparity[window])
+        total = counts if total is None else total + counts
+    model.train(was_training)
+    metrics = total.metrics()
+    return {"epe": metrics["epe"], "bad1": metrics["bad1"], "bad3": metrics["bad3"]}
+
+
+class StopFlag:
+    """Turns SIGTERM/SIGINT into a request to checkpoint and exit after the current step."""
+
+    def __init__(self):
+        """Install the handlers (main thread only)."""
+        self.requested = False
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            signal.signal(sig, self._request)
+
+    def _request(self, signum, frame):
+        self.requested = True
+
+
+def epoch_indices(dataset, dist_info: Distributed, seed: int, epoch: int) -> List[int]:
+    """List this rank's shard of one epoch, in DistributedSampler's shuffled order."""
+    sampler = DistributedSampler(dataset, num_replicas=dist_info.world, rank=dist_info.rank,
+                                 shuffle=True, seed=seed, drop_last=True)
+    sampler.set_epoch(epoch)
+    return list(sampler)
+
+
+def train(args) -> Dict[str, float]:
+    """Run (or continue) training as configured; returns the last logged scalars."""
+    if args.threads > 0:
+        torch.set_num_threads(args.threads)
+    dist_info = Distributed(args.device)
+    device = dist_info.device
+    torch.manual_seed(args.seed)
+    try:
+        return _train(args, dist_info, device)
+    finally:
+        dist_info.close()
+
+
+def _train(args, dist_info: Distributed, device: torch.device) -> Dict[str, float]:
+    augment_config = AugmentConfig(crop_size=tuple(args.crop))
+    sources = [build_source(spec, args.crop, args.seed) for spec in args.dataset or ["synthetic"]]
+    dataset = TrainingMixture(sources, augment_config, args.epoch_samples, args.seed)
+    batches_per_epoch = len(dataset) // (args.batch_size * dist_info.world)
+    if batches_per_epoch < 1:
+        raise ValueError("--epoch-samples is smaller than one global batch; raise it")
+
+    model = build_model(args).to(device)
+    model.train()
+    optimiser, scheduler = build_optimiser(model, args)
+    use_amp = args.amp == "on" or (args.amp == "auto" and device.type == "cuda")
+    amp_dtype = (torch.bfloat16 if device.type == "cuda" and torch.cuda.is_bf16_supported()
+                 else torch.float16)
+    scaler = torch.amp.GradScaler(device.type, enabled=use_amp and amp_dtype == torch.float16)
+
+    args.out.mkdir(parents=True, exist_ok=True)
+    step, wall_before = 0, 0.0
+    resume = args.resume
+    if resume == "auto":
+        resume = args.out / LAST_CHECKPOINT if (args.out / LAST_CHECKPOINT).exists() else None
+    if resume:
+        step, wall_before = load_resumable(Path(resume), model, optimiser, scheduler, scaler,
+                                           device)
+    # The release's module tree carries one residual unit (PGCP's final_refine
+    # res_conf_unit1) that its forward never uses, so DDP must look for unused parameters.
+    network = (DistributedDataParallel(model, device_ids=[device] if device.type == "cuda"
+                                       else None, find_unused_parameters=True)
+               if dist_info.world > 1 else model)
+    log = RunLog(args.out) if dist_info.main else None
+    stop = StopFlag()
+    started = time.monotonic()
+    progress = None
+    if dist_info.main:
+        from tqdm import tqdm
+        progress = tqdm(total=args.steps, initial=step, desc="train", dynamic_ncols=True,
+                        mininterval=1.0 if sys.stderr.isatty() else 30.0)
+
+    def checkpoint():
+        if dist_info.main:
+            save_resumable(args.out / LAST_CHECKPOINT, model, optimiser, scheduler, scaler,
+                           step, args, device, wall_before + time.monotonic() - started)
+
+    last_row: Dict[str, float] = {}
+    window_start, window_samples = time.monotonic(), 0
+    end = min(args.steps, args.stop_at) if args.stop_at > 0 else args.steps
+    pause = False
+    while step < end and not pause:
+        epoch, offset = divmod(step, batches_per_epoch)
+        indices = epoch_indices(dataset, dist_info, args.seed, epoch)[offset * args.batch_size:]
+        loader = DataLoader(dataset, batch_size=args.batch_size, sampler=indices,
+                            num_workers=args.workers, drop_last=True,
+                            pin_memory=device.type == "cuda")
+        for batch in loader:
+            if args.freeze_bn:
+                for module in model.modules():
+                    if isinstance(module, torch.nn.modules.batchnorm._BatchNorm):
+                        module.eval()
+            left = network_input(batch["left"].to(device, non_blocking=True))
+            right = network_input(batch["right"].to(device, non_blocking=True))
+            gt = batch["disparity"].to(device, non_blocking=True)
+            valid = batch["valid"].to(device, non_blocking=True)
+            autocast = (torch.autocast(device.type, dtype=amp_dtype) if use_amp
+                        else nullcontext())
+            with autocast:
+                pred = network(left, right, iterations=args.train_iters)
+            pad = padding_for(tuple(args.crop))
+            iterations = [crop_padding(d, pad).float() for d in pred.iteration_disparities]
+            losses = sequence_loss(crop_padding(pred.init_disparity, pad).float(), iterations,
+                                   gt, valid, max_disparity=model.config.max_disp,
+                                   edge_weight=args.edge_weight)
+            optimiser.zero_grad(set_to_none=True)
+            scaler.scale(losses["loss"]).backward()
+            scaler.unscale_(optimiser)
+            grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(), args.clip)
+            scaler.step(optimiser)
+            scaler.update()
+            scheduler.step()
+            step += 1
+            window_samples += args.batch_size * dist_info.world
+
+            if step % args.log_every == 0 or step == args.steps:
+                scalars = {k: dist_info.mean(v).item() for k, v in losses.items()}
+                scalars.update(batch_metrics(iterations[-1], gt, valid, model.config.max_disp))
+                elapsed = time.monotonic() - window_start
+                last_row = {"step": step, "loss": scalars["loss"],
+                            "initial": scalars["initial"], "final_l1": scalars["final_l1"],
+                            "epe": scalars["epe"], "bad3": scalars["bad3"],
+                            "lr": scheduler.get_last_lr()[0],
+                            "grad_norm": float(grad_norm),
+                            "step_seconds": elapsed / max(window_samples, 1)
+                            * args.batch_size * dist_info.world,
+                            "samples": step * args.batch_size * dist_info.world}
+                window_start, window_samples = time.monotonic(), 0
+                if log is not None:
+                    log.write("train", last_row)
+                    progress.set_postfix(loss=f"{last_row['loss']:.3f}",
+                                         epe=f"{last_row['epe']:.2f}")
+            if progress is not None:
+                progress.update(1)
+            if args.val_every and step % args.val_every == 0 and dist_info.main:
+                log.write("val", {"step": step, **validate(model, args, device)})
+            pause = dist_info.any(stop.requested or step >= end or (
+                args.max_minutes > 0 and time.monotonic() - started > 60 * args.max_minutes))
+            if step % args.save_every == 0 or pause:
+                checkpoint()
+            if pause:
+                break
+    if progress is not None:
+        progress.close()
+    if log is not None:
+        log.close()
+    return {**last_row, "step": step}
+
+
+def main(argv=None) -> int:
+    """Console entry point (``train`` / ``python -m wave_stereo_ros.training.train``)."""
+    args = build_parser().parse_args(argv)
+    for name in ("steps", "batch_size", "train_iters", "save_every", "log_every"):
+        if getattr(args, name) < 1:
+            print(f"train: --{name.replace('_', '-')} must be >= 1", file=sys.stderr)
+            return 2
+    try:
+        AugmentConfig(crop_size=tuple(args.crop))
+        summary = train(args)
+    except (ValueError, CheckpointError) as exc:
+        print(f"train: error: {exc}", file=sys.stderr)
+        return 1
+    if not math.isnan(summary.get("loss", float("nan"))):
+        print(f"train: stopped at step {summary['step']}, loss {summary['loss']:.4f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
