@@ -45,7 +45,6 @@ file(STRINGS setup.cfg _console_scripts
 if(NOT _console_scripts)
   message(FATAL_ERROR "setup.cfg lists no console_scripts (name = module:function)")
 endif()
-set(PYTHON_EXECUTABLE "${Python3_EXECUTABLE}")
 foreach(_line IN LISTS _console_scripts)
   string(REGEX MATCH "([A-Za-z0-9_]+)[ \t]*=[ \t]*([A-Za-z0-9_.]+):([A-Za-z0-9_]+)" _ "${_line}")
   set(_name "${CMAKE_MATCH_1}")

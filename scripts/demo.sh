@@ -10,7 +10,8 @@ out=${1:-$repo/runs/demo}
 # shellcheck source=/dev/null
 source "$repo/.env.sh"
 # The executables, where `ros2 run wave_stereo_ros <name>` finds them.
-executables=$(python -c 'from ament_index_python import get_package_prefix as p; print(p("wave_stereo_ros"))')/lib/wave_stereo_ros
+prefix=$(python -c 'import ament_index_python as a; print(a.get_package_prefix("wave_stereo_ros"))')
+executables=$prefix/lib/wave_stereo_ros
 rm -rf "$out/replay" "$out/evaluation"
 mkdir -p "$out"
 "$executables/replay_bag" "$repo/data/sample/motorcycle" "$out/replay"

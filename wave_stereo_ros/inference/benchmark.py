@@ -1,9 +1,11 @@
 """Time the engine on one resolution: ``python -m wave_stereo_ros.inference.benchmark``.
 
 Prints the median and minimum latency, CPU time, peak memory and a per-stage breakdown
-of the network in the layout of the paper's runtime table. Without ``--weights`` it
-uses the bundled default weights, or seeded random ones when there are none (speed does
-not depend on the weights' values).
+of the network in the layout of the paper's runtime table. On the CPU it also prints the
+network's multiply-accumulates per second next to a plain matrix product's on the same
+cores, so numbers taken on a loaded or different machine can be compared. Without
+``--weights`` it uses the bundled default weights, or seeded random ones when there are
+none (speed does not depend on the weights' values).
 """
 
 import argparse
@@ -14,14 +16,17 @@ import time
 import numpy as np
 import torch
 from torch.profiler import ProfilerActivity, profile
+from torch.utils.flop_counter import FlopCounterMode
 
+from ..model import pgcp_schedule
 from ..model.stages import STAGES
 from .engine import StereoEngine
 
 STAGE_LABELS = {
     STAGES[0]: "feature extraction",
     STAGES[1]: "cost volume + aggregation",
-    STAGES[2]: "initial regression (+ hidden/context)",
+    STAGES[2]: "initial regression",
+    STAGES[6]: "hidden state + context",
     STAGES[3]: "GWCE + GRU",
     STAGES[4]: "PGCP",
     STAGES[5]: "upsampling (stems, mask, context)",
@@ -29,7 +34,7 @@ STAGE_LABELS = {
 
 
 def parse_args(argv=None):
-    """Command-line options."""
+    """Read the command-line options."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--height", type=int, default=384)
     parser.add_argument("--width", type=int, default=640)
@@ -51,7 +56,7 @@ def stereo_pair(height, width, shift=12):
 
 
 def stage_breakdown(engine, left, right):
-    """Per-stage totals (ms) and call counts from one profiled run."""
+    """Per-stage milliseconds from one profiled run (device time on CUDA)."""
     activities = [ProfilerActivity.CPU]
     if engine.device.startswith("cuda"):
         activities.append(ProfilerActivity.CUDA)
@@ -61,9 +66,25 @@ def stage_breakdown(engine, left, right):
     for event in prof.key_averages():
         if event.key in STAGE_LABELS:
             device_us = getattr(event, "device_time_total", 0)
-            us = device_us if device_us > 0 else event.cpu_time_total
-            stages[event.key] = (us / 1e3, event.count)
+            stages[event.key] = (device_us if device_us > 0 else event.cpu_time_total) / 1e3
     return stages
+
+
+def network_macs(engine, left, right):
+    """Multiply-accumulates of one inference, counted by torch's FLOP counter."""
+    with FlopCounterMode(display=False) as counter:
+        engine.infer(left, right)
+    return counter.get_total_flops() / 2
+
+
+def matmul_macs_per_second(size=1024, repeats=5):
+    """Measure a plain fp32 matrix product's throughput on the current threads."""
+    a, b = torch.randn(size, size), torch.randn(size, size)
+    a @ b
+    start = time.perf_counter()
+    for _ in range(repeats):
+        a @ b
+    return repeats * size ** 3 / (time.perf_counter() - start)
 
 
 def main(argv=None):
@@ -89,7 +110,8 @@ def main(argv=None):
           f"{engine.device} {engine.precision}, {torch.get_num_threads()} CPU threads, "
           f"{args.repeats} runs, load average {' '.join(f'{x:.2f}' for x in _loadavg())}")
     print(f"  total    median {statistics.median(totals):9.1f} ms   min {min(totals):9.1f} ms")
-    print(f"  network  median {statistics.median(networks):9.1f} ms   min {min(networks):9.1f} ms")
+    print(f"  network  median {statistics.median(networks):9.1f} ms   "
+          f"min {min(networks):9.1f} ms")
     print(f"  CPU time median {statistics.median(cpu):9.1f} ms (all threads)")
     if engine.device.startswith("cuda"):
         peak = torch.cuda.max_memory_allocated(engine.device) / 2 ** 20
@@ -97,11 +119,21 @@ def main(argv=None):
     peak_rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"  peak process RSS {peak_rss:.0f} MiB")
     stages = stage_breakdown(engine, left, right)
+    per_call = {STAGES[3]: (args.iterations, "iteration"),
+                STAGES[4]: (len(pgcp_schedule(args.iterations, engine.pgcp_every)), "injection")}
     print("  stage breakdown (one profiled run; profiling adds overhead):")
     for key, label in STAGE_LABELS.items():
-        ms, calls = stages.get(key, (0.0, 0))
-        per_call = f"   ({ms / calls:.1f} ms x {calls})" if calls > 1 else ""
-        print(f"    {label:38s} {ms:9.1f} ms{per_call}")
+        ms = stages.get(key, 0.0)
+        calls, unit = per_call.get(key, (1, ""))
+        each = f"   ({ms / calls:.1f} ms per {unit}, x{calls})" if unit and calls else ""
+        print(f"    {label:36s} {ms:9.1f} ms{each}")
+    if engine.device == "cpu":
+        macs = network_macs(engine, left, right)
+        pace = matmul_macs_per_second()
+        achieved = macs / (statistics.median(networks) / 1e3)
+        print(f"  network {macs / 1e9:.1f} GMAC -> {achieved / 1e9:.1f} GMAC/s; a plain "
+              f"matmul now runs at {pace / 1e9:.1f} GMAC/s on these threads "
+              f"({100 * achieved / pace:.0f}%)")
 
 
 def _loadavg():

@@ -50,6 +50,10 @@ class StereoEngine:
     below 192 the network runs natively and disparities above ``max_disparity`` are
     marked invalid: **NaN** with confidence 0 (as are negative ones).
 
+    Weights: a checkpoint path, or ``None``/``""`` for the bundled
+    ``wave_stereo_ros/weights/default.pth``. Only when no file is found and
+    ``allow_random_weights=True`` does it run on seeded random weights (logged as a warning).
+
     Confidence: see :func:`cost_volume_confidence` (cost-volume mass near the answer).
     ``result.timings_ms`` has ``preprocess``, ``network``, ``postprocess``, ``total``.
     """

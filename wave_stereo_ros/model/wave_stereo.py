@@ -116,9 +116,10 @@ class WaveStereo(nn.Module):
             bins = torch.arange(self.num_disp, device=cost.device, dtype=cost.dtype)
             disp = (prob * bins.view(1, -1, 1, 1)).sum(1, keepdim=True)
             init_up = resize_fp32(disp * 4, left.shape[-2:], align_corners=True)
+            geometry = GeometryVolume(cost, cfg.corr_levels, cfg.corr_radius)
+        with record_function(STAGES[6]):
             h = torch.tanh(self.hnet(fl))
             context = self.context_zqr_conv(fl).split(cfg.hidden_dim, 1)
-            geometry = GeometryVolume(cost, cfg.corr_levels, cfg.corr_radius)
         with record_function(STAGES[5]):
             stems = (self.stem_1(left), self.stem_2(left))
 
