@@ -14,14 +14,13 @@ import time
 import cv2
 import numpy as np
 import pytest
-import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy_harness import SpinningContext, wait_until
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 from stereo_msgs.msg import DisparityImage
 
@@ -164,45 +163,6 @@ class StubFactory:
 
 
 # Harness -------------------------------------------------------------------------------
-
-def wait_until(predicate, timeout=TIMEOUT, what='condition'):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(0.02)
-    raise AssertionError(f'timed out after {timeout} s waiting for {what}')
-
-
-class SpinningContext:
-    """An rclpy context whose nodes an executor spins in a background thread."""
-
-    def __init__(self):
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.thread = threading.Thread(target=self._spin, daemon=True)
-        self.thread.start()
-
-    def _spin(self):
-        try:
-            self.executor.spin()
-        except ExternalShutdownException:
-            pass
-
-    def add(self, node):
-        self.executor.add_node(node)
-        return node
-
-    def close(self):
-        nodes = self.executor.get_nodes()
-        self.executor.shutdown()
-        self.thread.join(5.0)
-        for node in nodes:
-            node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
-
 
 class Sink:
     """The subscriber node: records every output with its arrival time."""

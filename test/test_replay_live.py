@@ -10,11 +10,10 @@ import threading
 import time
 
 import pytest
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy_harness import SpinningContext, wait_until
 from sensor_msgs.msg import CameraInfo, Image
 from stereo_msgs.msg import DisparityImage
 from test_evaluate import ErrorPatternEngine
@@ -30,47 +29,9 @@ INPUT_TYPES = {"/stereo/left/image_rect": Image, "/stereo/right/image_rect": Ima
                "/stereo/left/camera_info": CameraInfo, "/stereo/right/camera_info": CameraInfo}
 
 
-class Spinner:
-    """One rclpy context spun by an executor in a background thread."""
-
-    def __init__(self):
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.thread = threading.Thread(target=self._spin, daemon=True)
-        self.thread.start()
-
-    def _spin(self):
-        try:
-            self.executor.spin()
-        except rclpy.executors.ExternalShutdownException:
-            pass
-
-    def add(self, node):
-        self.executor.add_node(node)
-        return node
-
-    def close(self):
-        for node in list(self.executor.get_nodes()):
-            self.executor.remove_node(node)
-            node.destroy_node()
-        self.executor.shutdown()
-        rclpy.try_shutdown(context=self.context)
-        self.thread.join(5.0)
-
-
-def wait_until(predicate, what):
-    deadline = time.monotonic() + TIMEOUT
-    while time.monotonic() < deadline:
-        if predicate():
-            return
-        time.sleep(0.02)
-    raise AssertionError(f"timed out waiting for {what}")
-
-
 @pytest.fixture
 def contexts():
-    node_side, test_side = Spinner(), Spinner()
+    node_side, test_side = SpinningContext(), SpinningContext()
     yield node_side, test_side
     test_side.close()
     node_side.close()
@@ -96,7 +57,8 @@ def test_bag_messages_played_to_the_node_come_back_as_replay_writes_them(tmp_pat
 
     player.create_subscription(DisparityImage, "/stereo/disparity", record, RELIABLE, raw=True)
     wait_until(lambda: all(p.get_subscription_count() > 0 for p in publishers.values())
-               and player.count_publishers("/stereo/disparity") > 0, "the node to connect")
+               and player.count_publishers("/stereo/disparity") > 0,
+               TIMEOUT, "the node to connect")
 
     messages, _ = read_bag(input_bag)
     timeline = sorted((log_time, topic, raw) for topic, items in messages.items()
@@ -105,7 +67,8 @@ def test_bag_messages_played_to_the_node_come_back_as_replay_writes_them(tmp_pat
         publishers[topic].publish(raw)  # raw CDR bytes, as ros2 bag play sends them
         if topic == "/stereo/right/camera_info":
             time.sleep(0.3)  # a 10 Hz-ish pace that leaves the worker idle between pairs
-    wait_until(lambda: len(received) >= FRAMES, f"{FRAMES} disparity images from the node")
+    wait_until(lambda: len(received) >= FRAMES, TIMEOUT,
+               f"{FRAMES} disparity images from the node")
     time.sleep(0.5)
     with lock:
         live = list(received)
