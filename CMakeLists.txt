@@ -40,6 +40,8 @@ install(DIRECTORY ${PROJECT_NAME}/
 )
 
 # One launcher per console script listed in setup.cfg, in lib/<package>/ where `ros2 run` looks.
+# Reconfigure when setup.cfg changes, so a newly listed executable gets its launcher.
+set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS setup.cfg)
 file(STRINGS setup.cfg _console_scripts
   REGEX "^[ \t]+[A-Za-z0-9_]+[ \t]*=[ \t]*[A-Za-z0-9_.]+:[A-Za-z0-9_]+[ \t]*$")
 if(NOT _console_scripts)

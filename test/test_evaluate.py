@@ -15,9 +15,9 @@ from test_datasets import BUILDERS, HAS_NONOCC, expected_gt, ground_truth, nonoc
 
 from wave_stereo_ros.inference.result import StereoResult
 from wave_stereo_ros.offline import dataset_to_bag, evaluate
-from wave_stereo_ros.offline.bagio import BagError
 from wave_stereo_ros.offline.datasets import FORMATS
 from wave_stereo_ros.offline.replay_bag import ReplayOptions, replay
+from wave_stereo_ros.pipeline.bagio import BagError
 
 ROW_ERRORS = (0.5, -1.5, 2.5, -3.25, np.nan)
 
@@ -186,7 +186,7 @@ def test_a_skipped_pair_counts_as_holes(tmp_path):
 
 
 def test_32fc1_ground_truth_image_is_raw_disparity(tmp_path):
-    from wave_stereo_ros.offline.bagio import BagWriter, open_reader, read_messages
+    from wave_stereo_ros.pipeline.bagio import BagWriter, open_reader, read_messages
     from wave_stereo_ros.pipeline.image_codec import image_message
     from wave_stereo_ros.pipeline.typestore import deserialize
 

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from wave_stereo_ros.offline import sample
-from wave_stereo_ros.offline.bagio import open_reader, read_messages
 from wave_stereo_ros.offline.evaluate import published_disparity
+from wave_stereo_ros.pipeline.bagio import open_reader, read_messages
 from wave_stereo_ros.pipeline.image_codec import decode_image
 from wave_stereo_ros.pipeline.typestore import deserialize
 

@@ -23,10 +23,10 @@ from test_evaluate import ErrorPatternEngine
 
 from wave_stereo_ros.msg import StereoInferenceInfo
 from wave_stereo_ros.offline import replay_bag
-from wave_stereo_ros.offline.bagio import BagError, BagWriter, open_reader, read_messages
 from wave_stereo_ros.offline.dataset_to_bag import camera_info, write_sample
 from wave_stereo_ros.offline.datasets._common import finish_sample
 from wave_stereo_ros.offline.replay_bag import ReplayOptions, replay
+from wave_stereo_ros.pipeline.bagio import BagError, BagWriter, open_reader, read_messages
 from wave_stereo_ros.pipeline.image_codec import image_message
 from wave_stereo_ros.pipeline.outputs import header
 from wave_stereo_ros.pipeline.typestore import deserialize

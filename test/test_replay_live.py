@@ -1,9 +1,9 @@
-"""The live path: a bag's raw messages published through rclpy to a running stereo_node.
+"""The live path: a bag played over DDS (play_bag, as ``ros2 bag play``) to a running stereo_node.
 
-This is what ``ros2 bag play`` does against the node. The node (own rclpy context, the same
-deterministic engine as the offline tests, reliable QoS as bag playback needs) must answer
-every pair, and its DisparityImage CDR must be byte-identical to what ``replay_bag`` writes
-for the same bag — one message construction for both paths.
+The node (own rclpy context, the same deterministic engine as the offline tests, reliable QoS
+as bag playback needs) must answer every pair, and its DisparityImage CDR must be
+byte-identical to what ``replay_bag`` writes for the same bag — one message construction for
+both paths. play_bag runs as its own process, found where ``ros2 run`` looks.
 """
 
 import threading
@@ -37,7 +37,8 @@ def contexts():
     node_side.close()
 
 
-def test_bag_messages_played_to_the_node_come_back_as_replay_writes_them(tmp_path, contexts):
+def test_bag_played_to_the_node_comes_back_as_replay_writes_it(tmp_path, contexts, spawn,
+                                                                ros_executable):
     node_side, test_side = contexts
     input_bag = write_input_bag(tmp_path / "in", FRAMES)
     replay(input_bag, tmp_path / "offline", ErrorPatternEngine(), ReplayOptions())
@@ -46,31 +47,33 @@ def test_bag_messages_played_to_the_node_come_back_as_replay_writes_them(tmp_pat
     node_side.add(StereoNode(lambda **arguments: ErrorPatternEngine(),
                              context=node_side.context, namespace="/stereo",
                              parameter_overrides=[Parameter("reliable_qos", value=True)]))
-    player = test_side.add(Node("bag_player", context=test_side.context))
-    publishers = {topic: player.create_publisher(cls, topic, RELIABLE)
-                  for topic, cls in INPUT_TYPES.items()}
+    sink = test_side.add(Node("disparity_sink", context=test_side.context))
     received, lock = [], threading.Lock()
 
     def record(raw):
         with lock:
             received.append(raw)
 
-    player.create_subscription(DisparityImage, "/stereo/disparity", record, RELIABLE, raw=True)
-    wait_until(lambda: all(p.get_subscription_count() > 0 for p in publishers.values())
-               and player.count_publishers("/stereo/disparity") > 0,
-               TIMEOUT, "the node to connect")
-
-    messages, _ = read_bag(input_bag)
-    timeline = sorted((log_time, topic, raw) for topic, items in messages.items()
-                      if topic in publishers for log_time, raw in items)
-    for log_time, topic, raw in timeline:
-        publishers[topic].publish(raw)  # raw CDR bytes, as ros2 bag play sends them
-        if topic == "/stereo/right/camera_info":
-            time.sleep(0.3)  # a 10 Hz-ish pace that leaves the worker idle between pairs
+    sink.create_subscription(DisparityImage, "/stereo/disparity", record, RELIABLE, raw=True)
+    # A third of the recorded 10 Hz leaves the worker idle between pairs, so none is dropped.
+    player = spawn([ros_executable("play_bag"), input_bag, "--rate", "0.3",
+                    "--expect", "/stereo/disparity", "--answer-timeout", str(TIMEOUT)])
+    assert player.wait(3 * TIMEOUT) == 0, player.output()
+    assert f"answered {FRAMES} of {FRAMES} left images" in player.output()
     wait_until(lambda: len(received) >= FRAMES, TIMEOUT,
-               f"{FRAMES} disparity images from the node")
+               f"{FRAMES} disparity images at the sink")
     time.sleep(0.5)
     with lock:
         live = list(received)
-    assert len(live) == FRAMES
     assert live == offline
+
+
+def test_play_bag_reports_a_missing_subscriber_and_a_missing_bag(tmp_path, spawn,
+                                                                ros_executable):
+    input_bag = write_input_bag(tmp_path / "in", 1)
+    player = spawn([ros_executable("play_bag"), input_bag, "--wait-subscribers", "1"])
+    assert player.wait(TIMEOUT) == 1
+    assert "nobody subscribed to /stereo/left/image_rect" in player.output()
+    player = spawn([ros_executable("play_bag"), tmp_path / "absent"])
+    assert player.wait(TIMEOUT) == 1
+    assert "no such bag" in player.output()

@@ -19,11 +19,11 @@ from typing import Iterable
 import numpy as np
 from tqdm import tqdm
 
+from ..pipeline.bagio import DEFAULT_STORAGE, STORAGES, BagError, BagWriter
 from ..pipeline.camera_model import StereoCamera
 from ..pipeline.image_codec import image_message
 from ..pipeline.outputs import DisparityRange, disparity_image, header
 from ..pipeline.typestore import message_class
-from .bagio import DEFAULT_STORAGE, STORAGES, BagError, BagWriter
 from .datasets import FORMATS, DatasetError, StereoSample, find_scenes
 
 LEFT_IMAGE = "/stereo/left/image_rect"

@@ -28,8 +28,8 @@ from typing import Dict, List, Optional
 import numpy as np
 from tqdm import tqdm
 
+from ..pipeline.bagio import BagError, deserialize, open_reader, read_messages, topic_connections
 from ..pipeline.sync import stamp_nanoseconds
-from .bagio import BagError, deserialize, open_reader, read_messages, topic_connections
 from .dataset_to_bag import GT_DISPARITY, GT_NONOCC, GT_SCENE, LEFT_INFO, RIGHT_INFO
 from .datasets import FORMATS, DatasetError, find_scenes
 from .metrics import ErrorCounts, error_counts, total

@@ -22,10 +22,7 @@ import numpy as np
 from tqdm import tqdm
 
 from ..pipeline import outputs
-from ..pipeline.errors import InputError
-from ..pipeline.stereo_set import decode_stereo_set, thresholded_disparity
-from ..pipeline.sync import StampSynchronizer, stamp_nanoseconds
-from .bagio import (
+from ..pipeline.bagio import (
     DEFAULT_STORAGE,
     STORAGES,
     BagError,
@@ -35,6 +32,9 @@ from .bagio import (
     read_messages,
     topic_connections,
 )
+from ..pipeline.errors import InputError
+from ..pipeline.stereo_set import decode_stereo_set, thresholded_disparity
+from ..pipeline.sync import StampSynchronizer, stamp_nanoseconds
 
 IMAGE = "sensor_msgs/msg/Image"
 CAMERA_INFO = "sensor_msgs/msg/CameraInfo"

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .bagio import DEFAULT_STORAGE, STORAGES, BagError
+from ..pipeline.bagio import DEFAULT_STORAGE, STORAGES, BagError
 from .dataset_to_bag import write_bag
 from .datasets import DatasetError, StereoSample
 from .datasets._common import finish_sample, read_rgb

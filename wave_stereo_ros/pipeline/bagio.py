@@ -14,7 +14,7 @@ from rosbags.rosbag2 import Reader, ReaderError, StoragePlugin, Writer, WriterEr
 from rosbags.serde import SerdeError
 from rosbags.typesys import TypesysError
 
-from ..pipeline.typestore import TYPESTORE, serialize
+from .typestore import TYPESTORE, serialize
 
 BAG_VERSION = 9
 STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}

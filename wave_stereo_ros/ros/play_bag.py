@@ -1,0 +1,162 @@
+"""play_bag: publish a rosbag2 recording over DDS, as `ros2 bag play` does.
+
+rosbag2 is not on PyPI, so this is how a PyPI install feeds recordings to a running
+stereo_node. Messages go out as the bag's raw CDR with reliable QoS and their recorded
+spacing (scaled by --rate), after the node has subscribed to the inputs. With --expect,
+it then waits until that topic has answered every left image it played (matched by
+stamp), so a script can tell that the node handled the whole recording.
+"""
+
+import argparse
+import importlib
+import sys
+import threading
+import time
+
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.utilities import remove_ros_args
+
+from wave_stereo_ros.pipeline.bagio import BagError, deserialize, open_reader, read_messages
+
+STEREO_INPUTS = ('/stereo/left/image_rect', '/stereo/right/image_rect',
+                 '/stereo/left/camera_info', '/stereo/right/camera_info')
+RELIABLE = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+
+
+def message_type(typename: str):
+    """Import the rclpy class of 'pkg/msg/Name'."""
+    package, _, name = typename.split('/')
+    try:
+        return getattr(importlib.import_module(f'{package}.msg'), name)
+    except (ImportError, AttributeError):
+        raise BagError(f'message type {typename} is not installed here; source the '
+                       'workspace that provides it, or leave its topic out with --topics'
+                       ) from None
+
+
+def stamp_of(message) -> tuple:
+    """(sec, nanosec) of a message's header."""
+    return message.header.stamp.sec, message.header.stamp.nanosec
+
+
+class Player:
+    """Publishes one bag's messages from an rclpy node and collects answers on a topic."""
+
+    def __init__(self, node: Node, reader, topics, expect=None):
+        self.node, self.reader = node, reader
+        self.connections = [c for c in reader.connections if not topics or c.topic in topics]
+        missing = set(topics or ()) - {c.topic for c in self.connections}
+        if missing:
+            raise BagError(f'{reader.path}: no topic {", ".join(sorted(missing))} in the bag')
+        self.publishers = {c.topic: node.create_publisher(message_type(c.msgtype), c.topic,
+                                                          RELIABLE)
+                           for c in self.connections}
+        self.answered = set()
+        self.lock = threading.Lock()
+        if expect:
+            topic, typename = expect
+            answer_type = message_type(typename)
+            node.create_subscription(answer_type, topic, self._record, RELIABLE)
+
+    def _record(self, message):
+        with self.lock:
+            self.answered.add(stamp_of(message))
+
+    def wait_for_subscribers(self, topics, timeout_s: float) -> None:
+        """Block until every topic in `topics` that we publish has a subscriber."""
+        waiting = [t for t in topics if t in self.publishers]
+        deadline = time.monotonic() + timeout_s
+        while any(self.publishers[t].get_subscription_count() == 0 for t in waiting):
+            if time.monotonic() > deadline:
+                lonely = [t for t in waiting if self.publishers[t].get_subscription_count() == 0]
+                raise TimeoutError(f'nobody subscribed to {", ".join(lonely)} within '
+                                   f'{timeout_s:g} s; is stereo_node running (and in the same '
+                                   'ROS_DOMAIN_ID)?')
+            time.sleep(0.05)
+
+    def play(self, rate: float, stamps_of: str) -> list:
+        """Publish every message at its recorded spacing; return the stamps seen on `stamps_of`."""
+        played, first_log, started = [], None, time.monotonic()
+        for connection, log_time, raw in read_messages(self.reader, self.connections):
+            first_log = log_time if first_log is None else first_log
+            delay = (log_time - first_log) * 1e-9 / rate - (time.monotonic() - started)
+            if delay > 0:
+                time.sleep(delay)
+            self.publishers[connection.topic].publish(bytes(raw))
+            if connection.topic == stamps_of:
+                played.append(stamp_of(deserialize(raw, connection.msgtype, connection.topic)))
+        return played
+
+    def unanswered(self, stamps) -> list:
+        """Return the stamps in `stamps` that no answer has carried yet."""
+        with self.lock:
+            return [stamp for stamp in stamps if stamp not in self.answered]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Describe the command line."""
+    parser = argparse.ArgumentParser(
+        prog='play_bag', description=__doc__.split('\n\n')[0],
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    parser.add_argument('bag', help='rosbag2 folder (sqlite3 or mcap)')
+    parser.add_argument('--topics', nargs='+', help='play only these topics (default: all)')
+    parser.add_argument('--rate', type=float, default=1.0, help='playback speed factor')
+    parser.add_argument('--wait-subscribers', type=float, default=120.0, metavar='SECONDS',
+                        help='how long to wait for subscribers on the stereo input topics')
+    parser.add_argument('--expect', metavar='TOPIC',
+                        help='DisparityImage topic that must answer every played left image, '
+                        'e.g. /stereo/disparity')
+    parser.add_argument('--left-topic', default=STEREO_INPUTS[0],
+                        help='left image topic whose stamps --expect checks')
+    parser.add_argument('--answer-timeout', type=float, default=300.0, metavar='SECONDS',
+                        help='how long --expect waits for the last answer')
+    return parser
+
+
+def main(argv=None) -> int:
+    """Play the bag; exit 1 with a one-line reason when it cannot, 2 if answers are missing."""
+    args = build_parser().parse_args(remove_ros_args(sys.argv if argv is None else argv)[1:])
+    if not args.rate > 0:
+        print('play_bag: --rate must be > 0', file=sys.stderr)
+        return 1
+    rclpy.init()
+    node = Node('play_bag')
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    spinner = threading.Thread(target=executor.spin, daemon=True)
+    spinner.start()
+    try:
+        reader = open_reader(args.bag)
+        try:
+            player = Player(node, reader, args.topics,
+                            (args.expect, 'stereo_msgs/msg/DisparityImage') if args.expect
+                            else None)
+            player.wait_for_subscribers(STEREO_INPUTS, args.wait_subscribers)
+            started = time.monotonic()
+            played = player.play(args.rate, args.left_topic)
+        finally:
+            reader.close()
+        print(f'play_bag: published {len(played)} left images from {args.bag} in '
+              f'{time.monotonic() - started:.1f} s')
+        if not args.expect:
+            return 0
+        deadline = time.monotonic() + args.answer_timeout
+        while player.unanswered(played) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        missing = player.unanswered(played)
+        print(f'play_bag: {args.expect} answered {len(played) - len(missing)} of '
+              f'{len(played)} left images')
+        return 2 if missing else 0
+    except (BagError, TimeoutError) as error:
+        print(f'play_bag: {error}', file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        return 130
+    finally:
+        executor.shutdown()
+        spinner.join()
+        node.destroy_node()
+        rclpy.try_shutdown()
