@@ -65,7 +65,10 @@ def test_fine_tuning_starts_from_given_weights(tmp_path):
                   str(tmp_path / "base" / "last.pth"), "--freeze-bn")
     assert summary["step"] == 1
     base, _ = read_checkpoint(tmp_path / "base" / "last.pth")
-    tuned, _ = read_checkpoint(tmp_path / "tuned" / "last.pth")
+    tuned, meta = read_checkpoint(tmp_path / "tuned" / "last.pth")
+    # The starting point's own training is recorded for the model card.
+    assert len(meta["lineage"]) == 1 and meta["lineage"][0]["step"] == 1
+    assert meta["lineage"][0]["crop"] == [64, 128]
     # Frozen BatchNorm keeps the starting statistics; learned weights moved on.
     key = next(k for k in base if k.endswith("running_mean"))
     assert torch.equal(base[key], tuned[key])

@@ -51,6 +51,7 @@ def export_weights(checkpoint: Path, out: Path, hardware: str) -> Dict:
                                 "init_weights") if k in args},
     }
     record["dataset"] = record.get("dataset") or ["synthetic"]
+    record["lineage"] = list(meta.get("lineage", []))
     save_checkpoint(out, model, dtype=torch.float16, training=record)
     size = out.stat().st_size
     if size > MAX_BYTES:
@@ -93,6 +94,10 @@ def model_card(record: Dict, scores: Dict, train_rows, val_rows) -> str:
         f"{record.get('weight_decay', '?')}, gradient clip {record.get('clip', '?')}, "
         f"edge-loss weight {record.get('edge_weight', 0.0)}",
         f"- initial weights: {record.get('init_weights') or 'random'}",
+        *[f"  - earlier phase {i + 1}: " + ", ".join(f"{k} {v}" for k, v in phase.items())
+          for i, phase in enumerate(record["lineage"])],
+        f"- total optimiser steps over all phases: "
+        f"{record['step'] + sum(p.get('step', 0) for p in record['lineage'])}",
         f"- seed: {record.get('seed', '?')}",
         f"- wall time: {record['wall_seconds'] / 60:.1f} min on {record['hardware']}",
         f"- file: fp16 state_dict + config, {record['file_mib']:.1f} MiB",

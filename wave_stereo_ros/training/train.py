@@ -23,7 +23,7 @@ import sys
 import time
 from contextlib import nullcontext
 from pathlib import Path
-from typing import Dict, List, Optional
+from typing import Dict, List, Tuple
 
 import numpy as np
 import torch
@@ -157,19 +157,41 @@ def network_input(images: torch.Tensor) -> torch.Tensor:
     return F.pad(x, (0, pad[1], pad[0], 0), mode="replicate") if any(pad) else x
 
 
-def build_model(args, config: Optional[WaveStereoConfig] = None) -> WaveStereo:
-    """Create the network, taking architecture and weights from --init-weights if given."""
-    state = None
+PHASE_KEYS = ("steps", "batch_size", "crop", "train_iters", "lr", "dataset", "seed")
+
+
+def earlier_phases(path, meta) -> List[Dict]:
+    """Summaries of the training that produced ``path``, oldest first (for the model card).
+
+    Our run checkpoints carry their own arguments and lineage; exported weights carry a
+    ``training`` record; anything else (e.g. the authors' release) is named by its path.
+    """
+    if "training" in meta:
+        record = dict(meta["training"])
+        return list(record.pop("lineage", [])) + [record]
+    if "step" in meta and "args" in meta:
+        phase = {k: meta["args"][k] for k in PHASE_KEYS if k in meta["args"]}
+        phase.update(step=int(meta["step"]), wall_seconds=float(meta.get("wall_seconds", 0)))
+        return list(meta.get("lineage", [])) + [phase]
+    return [{"source": str(path)}]
+
+
+def build_model(args) -> Tuple[WaveStereo, List[Dict]]:
+    """Create the network (architecture and weights from --init-weights if given).
+
+    Also returns the lineage of the starting weights (empty for a random start).
+    """
+    config, state, lineage = WaveStereoConfig(), None, []
     if args.init_weights is not None:
         state, meta = read_checkpoint(args.init_weights)
-        if config is None and "config" in meta:
+        if "config" in meta:
             config = WaveStereoConfig.from_dict(meta["config"])
-    config = config or WaveStereoConfig()
+        lineage = earlier_phases(args.init_weights, meta)
     config.train_iters = args.train_iters
     model = WaveStereo(config)
     if state is not None:
         load_state(model, state, args.init_weights)
-    return model
+    return model, lineage
 
 
 def build_optimiser(model, args):
@@ -191,7 +213,7 @@ def rng_state(device: torch.device) -> Dict[str, torch.Tensor]:
 
 
 def save_resumable(path: Path, model, optimiser, scheduler, scaler, step: int, args,
-                   device: torch.device, wall_seconds: float):
+                   device: torch.device, wall_seconds: float, lineage: List[Dict]):
     """Write everything needed to continue exactly here, atomically (tmp file + rename)."""
     run_args = {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()}
     run_args["crop"] = list(args.crop)
@@ -199,7 +221,8 @@ def save_resumable(path: Path, model, optimiser, scheduler, scaler, step: int, a
     save_checkpoint(tmp, model, optimiser=optimiser.state_dict(),
                     scheduler=scheduler.state_dict(), scaler=scaler.state_dict(), step=step,
                     rng=rng_state(device), args=run_args, wall_seconds=wall_seconds,
-                    world_size=dist.get_world_size() if dist.is_initialized() else 1)
+                    world_size=dist.get_world_size() if dist.is_initialized() else 1,
+                    lineage=lineage)
     os.replace(tmp, path)
 
 
@@ -329,7 +352,8 @@ def _train(args, dist_info: Distributed, device: torch.device) -> Dict[str, floa
     if batches_per_epoch < 1:
         raise ValueError("--epoch-samples is smaller than one global batch; raise it")
 
-    model = build_model(args).to(device)
+    model, lineage = build_model(args)
+    model.to(device)
     model.train()
     optimiser, scheduler = build_optimiser(model, args)
     use_amp = args.amp == "on" or (args.amp == "auto" and device.type == "cuda")
@@ -362,7 +386,8 @@ def _train(args, dist_info: Distributed, device: torch.device) -> Dict[str, floa
     def checkpoint():
         if dist_info.main:
             save_resumable(args.out / LAST_CHECKPOINT, model, optimiser, scheduler, scaler,
-                           step, args, device, wall_before + time.monotonic() - started)
+                           step, args, device, wall_before + time.monotonic() - started,
+                           lineage)
 
     last_row: Dict[str, float] = {}
     window_start, window_samples = time.monotonic(), 0
