@@ -5,9 +5,10 @@ import numpy as np
 import pytest
 import torch
 
-from wave_stereo_ros.inference import DEFAULT_WEIGHTS, StereoEngine, WeightsError
+from wave_stereo_ros.inference import StereoEngine, WeightsError
+from wave_stereo_ros.inference import engine as engine_module
 from wave_stereo_ros.inference.preprocess import IMAGENET_MEAN, IMAGENET_STD
-from wave_stereo_ros.model import WaveStereo, WaveStereoConfig, fill_deterministic
+from wave_stereo_ros.model import WaveStereo, WaveStereoConfig, fill_deterministic, read_checkpoint
 from wave_stereo_ros.model.wave_stereo import StereoPrediction
 
 
@@ -105,13 +106,26 @@ def test_bf16_on_cpu_runs_close_to_fp32():
     assert np.median(np.abs(fp32.disparity - bf16.disparity)[both]) < 2.0
 
 
-def test_refuses_random_weights_unless_allowed():
-    if DEFAULT_WEIGHTS.is_file():
-        pytest.skip("bundled default weights exist")
+def test_refuses_random_weights_unless_allowed(tmp_path, monkeypatch):
+    # As on a checkout without the bundled file: the default path points nowhere.
+    monkeypatch.setattr(engine_module, "DEFAULT_WEIGHTS", tmp_path / "absent" / "default.pth")
     with pytest.raises(WeightsError, match="no weights file.*zeroshot.pth"):
         StereoEngine(device="cpu")
     engine = StereoEngine(device="cpu", allow_random_weights=True, iterations=1)
     assert np.isfinite(engine.infer(*_pair()).disparity).any()
+
+
+def test_bundled_default_weights_ship_as_fp16_and_load_when_weights_is_empty():
+    bundled = engine_module.DEFAULT_WEIGHTS
+    assert bundled.is_file(), f"{bundled} is package data and must ship"
+    assert bundled.stat().st_size <= 16 * 2**20
+    state, _ = read_checkpoint(bundled)
+    floats = [t for t in state.values() if t.is_floating_point()]
+    assert floats and all(t.dtype == torch.float16 for t in floats)
+    for empty in (None, ""):
+        result = StereoEngine(weights=empty, device="cpu", iterations=1).infer(*_pair())
+        assert result.disparity.shape == (64, 96)
+        assert np.isfinite(result.disparity).mean() > 0.5
 
 
 class KnownDisparity(torch.nn.Module):
