@@ -63,3 +63,13 @@ def test_shape_mismatch_names_the_tensor():
     gt = torch.ones(1, 1, 2, 2)
     with pytest.raises(ValueError, match=r"predictions\[0\]"):
         sequence_loss(gt, [torch.ones(1, 2, 2)], gt, gt.bool())
+
+
+def test_a_batch_without_valid_pixels_reports_the_same_parts():
+    # DDP averages every logged part across ranks, so an empty batch must report them all.
+    gt = torch.zeros(1, 1, 2, 3)
+    prediction = torch.ones(1, 1, 2, 3, requires_grad=True)
+    valid = torch.ones_like(gt, dtype=torch.bool)
+    empty = sequence_loss(prediction, [prediction], gt, valid, edge_weight=0.5)
+    full = sequence_loss(prediction, [prediction], gt + 1.5, valid, edge_weight=0.5)
+    assert empty.keys() == full.keys() and "edge" in empty

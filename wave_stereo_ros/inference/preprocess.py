@@ -59,15 +59,20 @@ def padding_for(size: Tuple[int, int], multiple: int = 32) -> Tuple[int, int]:
     return (-size[0]) % multiple, (-size[1]) % multiple
 
 
-def to_network_input(image: np.ndarray, device: torch.device, pad: Tuple[int, int]):
-    """uint8 H×W×3 RGB → 1×3×H'×W' ImageNet-normalised, padded top/right by edge replication."""
-    x = torch.from_numpy(np.ascontiguousarray(image)).to(device).permute(2, 0, 1)[None]
-    mean = torch.tensor(IMAGENET_MEAN, device=device).view(1, 3, 1, 1)
-    std = torch.tensor(IMAGENET_STD, device=device).view(1, 3, 1, 1)
-    x = (x.float() / 255.0 - mean) / std
+def normalize_and_pad(images: torch.Tensor, pad: Tuple[int, int]) -> torch.Tensor:
+    """uint8 B×3×H×W RGB → ImageNet-normalised floats, padded top/right by edge replication."""
+    mean = torch.tensor(IMAGENET_MEAN, device=images.device).view(1, 3, 1, 1)
+    std = torch.tensor(IMAGENET_STD, device=images.device).view(1, 3, 1, 1)
+    x = (images.float() / 255.0 - mean) / std
     if any(pad):
         x = F.pad(x, (0, pad[1], pad[0], 0), mode="replicate")
     return x
+
+
+def to_network_input(image: np.ndarray, device: torch.device, pad: Tuple[int, int]):
+    """uint8 H×W×3 RGB → 1×3×H'×W' network input (see :func:`normalize_and_pad`)."""
+    x = torch.from_numpy(np.ascontiguousarray(image)).to(device).permute(2, 0, 1)[None]
+    return normalize_and_pad(x, pad)
 
 
 def crop_padding(x: torch.Tensor, pad: Tuple[int, int]) -> torch.Tensor:

@@ -76,7 +76,8 @@ def load_state(model: nn.Module, state: Mapping[str, torch.Tensor], source, stri
     """Copy ``state`` into ``model``, cast to each parameter's dtype; clear error otherwise.
 
     Missing/unexpected keys and shape mismatches are all listed in one message naming
-    ``source``. With ``strict=False`` only matching entries are copied.
+    ``source``. ``strict=False`` tolerates missing and unexpected keys; a shape mismatch
+    always raises.
     """
     own = model.state_dict()
     missing = [k for k in own if k not in state]

@@ -21,6 +21,8 @@ class WaveStereoConfig:
     Run-time knobs that need no new weights: ``inference_iters``, ``tf_refine_every``
     (PGCP period K, 0 turns PGCP off), ``context_upsample_mode`` and
     ``context_upsample_sigma``. Everything else changes the state_dict.
+    ``valid_iters`` is the release's VALID_ITERS (4), recorded so configs round-trip with
+    the release; this package evaluates with ``inference_iters`` (the paper's 8).
     """
 
     max_disp: int = 192

@@ -37,7 +37,6 @@ from .visualize import colourise_disparity, colourise_error, plot_per_frame, wri
 
 DISPARITY_IMAGE = "stereo_msgs/msg/DisparityImage"
 IMAGE = "sensor_msgs/msg/Image"
-CAMERA_INFO = "sensor_msgs/msg/CameraInfo"
 METRIC_KEYS = ("epe", "bad1", "bad2", "bad3", "d1", "density")
 
 

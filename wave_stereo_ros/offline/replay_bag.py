@@ -33,7 +33,7 @@ from ..pipeline.bagio import (
     topic_connections,
 )
 from ..pipeline.errors import InputError
-from ..pipeline.stereo_set import decode_stereo_set, thresholded_disparity
+from ..pipeline.stereo_set import OutputSettings, decode_stereo_set, emit_frame_outputs
 from ..pipeline.sync import StampSynchronizer, stamp_nanoseconds
 
 IMAGE = "sensor_msgs/msg/Image"
@@ -197,7 +197,12 @@ class _Replayer:
         self.sync = StampSynchronizer(
             4, lambda *messages: self.ready.append(messages), options.queue_size,
             options.slop if options.approximate else None)
-        self.search_range = outputs.DisparityRange(0.0, float(options.max_disparity))
+        self.output_settings = OutputSettings(
+            max_disparity=options.max_disparity,
+            confidence_threshold=options.confidence_threshold,
+            point_cloud=options.point_cloud, point_cloud_color=options.point_cloud_color,
+            min_depth=options.min_depth, max_depth=options.max_depth,
+            decimation=options.decimation, color=options.color, confidence=options.confidence)
 
     def add(self, index: int, message, log_time: int) -> None:
         """Feed one input message; process every set it completes."""
@@ -229,27 +234,11 @@ class _Replayer:
 
     def write_outputs(self, bag, header, left, camera, result, log_time, started, decode_ms):
         """Build the node's messages for one inferred pair and write them at ``log_time``."""
-        options = self.options
-        disparity = thresholded_disparity(result, options.confidence_threshold)
-        bag.write(options.output_topic("disparity"),
-                  log_time, outputs.disparity_image(header, disparity, camera, self.search_range))
-        cloud_started = time.perf_counter()
-        if options.point_cloud:
-            bag.write(options.output_topic("points2"), log_time, outputs.point_cloud(
-                header, disparity, camera, rgb=left if options.point_cloud_color else None,
-                min_depth=options.min_depth, max_depth=options.max_depth,
-                decimation=options.decimation))
-        point_cloud_ms = (time.perf_counter() - cloud_started) * 1e3
-        if options.color:
-            bag.write(options.output_topic("disparity/color"), log_time,
-                      outputs.color_image(header, disparity, self.search_range))
-        if options.confidence:
-            bag.write(options.output_topic("confidence"), log_time,
-                      outputs.confidence_image(header, result.confidence))
-        bag.write(options.output_topic(f"{NODE_NAME}/inference_info"), log_time,
-                  outputs.inference_info(
-                      header, result, decode_ms=decode_ms, point_cloud_ms=point_cloud_ms,
-                      total_ms=(time.perf_counter() - started) * 1e3, dropped_frames=0))
+        emit_frame_outputs(
+            lambda name, message: bag.write(self.options.output_topic(
+                f"{NODE_NAME}/{name}" if name == "inference_info" else name), log_time, message),
+            header, result, left, camera, self.output_settings, started=started,
+            decode_ms=decode_ms, dropped_frames=0)
         self.summary.processed += 1
         self.summary.latencies_ms.append((time.perf_counter() - started) * 1e3)
 

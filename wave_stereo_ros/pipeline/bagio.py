@@ -14,6 +14,7 @@ from rosbags.rosbag2 import Reader, ReaderError, StoragePlugin, Writer, WriterEr
 from rosbags.serde import SerdeError
 from rosbags.typesys import TypesysError
 
+from . import typestore
 from .typestore import TYPESTORE, serialize
 
 BAG_VERSION = 9
@@ -72,7 +73,7 @@ def topic_connections(reader: Reader, topic: str, typenames: Iterable[str]) -> l
 def deserialize(raw, typename: str, topic: str):
     """Decode one CDR message, turning a malformed payload into a BagError."""
     try:
-        return TYPESTORE.deserialize_cdr(raw, typename)
+        return typestore.deserialize(raw, typename)
     except (SerdeError, ValueError, IndexError, KeyError) as error:
         raise BagError(f"message on {topic} does not decode as {typename} ({error}); "
                        "the bag is corrupt.") from None

@@ -1,7 +1,12 @@
 """One synchronised stereo set (two images, two camera_infos) into engine inputs and back."""
 
+import time
+from dataclasses import dataclass
+from typing import Callable
+
 import numpy as np
 
+from . import outputs
 from .camera_model import StereoCamera
 from .errors import InputError
 from .image_codec import decode_image
@@ -30,3 +35,47 @@ def thresholded_disparity(result, confidence_threshold: float) -> np.ndarray:
         return result.disparity
     return np.where(result.confidence >= confidence_threshold, result.disparity,
                     np.float32(np.nan))
+
+
+@dataclass(frozen=True)
+class OutputSettings:
+    """Which messages one frame produces, and how: the node's parameters or replay's options."""
+
+    max_disparity: float
+    confidence_threshold: float = 0.0
+    point_cloud: bool = True
+    point_cloud_color: bool = True
+    min_depth: float = 0.0
+    max_depth: float = float('inf')
+    decimation: int = 1
+    color: bool = False
+    confidence: bool = False
+
+
+def emit_frame_outputs(emit: Callable[[str, object], None], msg_header, result, left_rgb,
+                       camera, settings: OutputSettings, *, started: float, decode_ms: float,
+                       dropped_frames: int) -> None:
+    """Build one inferred frame's messages and hand each to ``emit(name, message)`` at once.
+
+    Names are the node's relative topics: 'disparity', 'points2', 'disparity/color',
+    'confidence' and 'inference_info'. The disparity goes first, so its consumers need not
+    wait for the point cloud; inference_info goes last, because it reports the total time
+    since ``started`` (a time.perf_counter() value).
+    """
+    disparity = thresholded_disparity(result, settings.confidence_threshold)
+    search_range = outputs.DisparityRange(0.0, float(settings.max_disparity))
+    emit('disparity', outputs.disparity_image(msg_header, disparity, camera, search_range))
+    cloud_started = time.perf_counter()
+    if settings.point_cloud:
+        emit('points2', outputs.point_cloud(
+            msg_header, disparity, camera, rgb=left_rgb if settings.point_cloud_color else None,
+            min_depth=settings.min_depth, max_depth=settings.max_depth,
+            decimation=settings.decimation))
+    point_cloud_ms = (time.perf_counter() - cloud_started) * 1e3
+    if settings.color:
+        emit('disparity/color', outputs.color_image(msg_header, disparity, search_range))
+    if settings.confidence:
+        emit('confidence', outputs.confidence_image(msg_header, result.confidence))
+    emit('inference_info', outputs.inference_info(
+        msg_header, result, decode_ms=decode_ms, point_cloud_ms=point_cloud_ms,
+        total_ms=(time.perf_counter() - started) * 1e3, dropped_frames=dropped_frames))

@@ -67,11 +67,6 @@ class StampSynchronizer:
         self._lock = threading.Lock()
 
     @property
-    def approximate(self) -> bool:
-        """Whether stamps may differ by up to the slop."""
-        return self._slop_ns is not None
-
-    @property
     def sets_emitted(self) -> int:
         """How many complete sets reached the callback."""
         return self._sets_emitted

@@ -2,16 +2,18 @@
 
 python -m wave_stereo_ros.ros.benchmark_node --width 1280 --height 720 --device cpu
 
-The node runs in-process with the real StereoEngine (random weights unless --weights is
-given: the timings do not depend on them); a source node publishes one synthetic rectified
-pair at a time over loopback DDS and a sink subscribes to disparity, points2 and
-inference_info (and, with --all-outputs, colour and confidence). Per frame it prints the
+The node runs in-process with the real StereoEngine (the --weights file, else the bundled
+default weights, else seeded random ones: the timings do not depend on them); a source
+node publishes one synthetic rectified pair at a time over loopback DDS and a sink
+subscribes to disparity, points2 and inference_info (and, with --all-outputs, colour and
+confidence). Per frame it prints the
 node's own stage times from StereoInferenceInfo and the end-to-end time seen by the sink;
 overhead = total − inference is what the node adds (decode, cloud, serialisation, publish).
 Numbers are printed, never asserted.
 """
 
 import argparse
+import functools
 import os
 import random
 import threading
@@ -27,8 +29,9 @@ from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 from stereo_msgs.msg import DisparityImage
 
 from wave_stereo_ros.msg import StereoInferenceInfo
+from wave_stereo_ros.pipeline.sync import stamp_nanoseconds
 
-from .stereo_node import StereoNode
+from .stereo_node import StereoNode, build_engine
 
 RELIABLE = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE)
 
@@ -62,15 +65,6 @@ def _inputs(width, height, stamp):
     return images + infos
 
 
-def _engine_factory(allow_random_weights):
-    def build(**arguments):
-        from wave_stereo_ros.inference import StereoEngine
-
-        return StereoEngine(**arguments, allow_random_weights=allow_random_weights)
-
-    return build
-
-
 def main(argv=None):
     """Run the benchmark and print per-frame and median timings in milliseconds."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -79,7 +73,8 @@ def main(argv=None):
     parser.add_argument('--device', default='auto')
     parser.add_argument('--precision', default='fp32')
     parser.add_argument('--iterations', type=int, default=8)
-    parser.add_argument('--weights', default='', help='checkpoint; default: random weights')
+    parser.add_argument('--weights', default='',
+                        help='checkpoint; default: the bundled weights (random if none)')
     parser.add_argument('--frames', type=int, default=5, help='timed frames after 1 warm-up')
     parser.add_argument('--all-outputs', action='store_true',
                         help='also subscribe to disparity/color and confidence')
@@ -95,7 +90,8 @@ def main(argv=None):
                  Parameter('precision', value=options.precision),
                  Parameter('iterations', value=options.iterations),
                  Parameter('reliable_qos', value=True)]
-    node = StereoNode(_engine_factory(not options.weights), context=node_context,
+    node = StereoNode(functools.partial(build_engine, allow_random_weights=not options.weights),
+                      context=node_context,
                       namespace='/benchmark', parameter_overrides=overrides)
     source = Node('benchmark_source', context=test_context, namespace='/benchmark')
     sink = Node('benchmark_sink', context=test_context, namespace='/benchmark')
@@ -109,12 +105,11 @@ def main(argv=None):
 
     def on_disparity(msg):
         with done:
-            arrivals[msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec] = \
-                time.perf_counter()
+            arrivals[stamp_nanoseconds(msg)] = time.perf_counter()
 
     def on_info(msg):
         with done:
-            infos[msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec] = msg
+            infos[stamp_nanoseconds(msg)] = msg
             done.notify_all()
 
     sink.create_subscription(DisparityImage, 'disparity', on_disparity, RELIABLE)
@@ -133,7 +128,7 @@ def main(argv=None):
 
     print(f'{options.width}x{options.height}, engine on {node._engine.device} '
           f'({node._engine.precision}), {options.iterations} iterations, '
-          f'{"given" if options.weights else "random"} weights')
+          f'weights {options.weights or "bundled default (random if absent)"}')
     print('frame  decode  inference  cloud  total  overhead  end-to-end  e2e-inference')
     rows = []
     for frame in range(options.frames + 1):

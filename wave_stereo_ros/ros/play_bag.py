@@ -67,7 +67,7 @@ class Player:
 
     def wait_for_subscribers(self, topics, timeout_s: float) -> None:
         """Block until every topic in `topics` that we publish has a subscriber."""
-        waiting = [t for t in topics if t in self.publishers]
+        waiting = [t for t in dict.fromkeys(topics) if t in self.publishers]
         deadline = time.monotonic() + timeout_s
         while any(self.publishers[t].get_subscription_count() == 0 for t in waiting):
             if time.monotonic() > deadline:
@@ -134,7 +134,8 @@ def main(argv=None) -> int:
             player = Player(node, reader, args.topics,
                             (args.expect, 'stereo_msgs/msg/DisparityImage') if args.expect
                             else None)
-            player.wait_for_subscribers(STEREO_INPUTS, args.wait_subscribers)
+            player.wait_for_subscribers(STEREO_INPUTS + (args.left_topic,),
+                                        args.wait_subscribers)
             started = time.monotonic()
             played = player.play(args.rate, args.left_topic)
         finally:

@@ -26,7 +26,11 @@ from stereo_msgs.msg import DisparityImage
 from wave_stereo_ros.msg import StereoInferenceInfo
 from wave_stereo_ros.pipeline import outputs
 from wave_stereo_ros.pipeline.errors import InputError
-from wave_stereo_ros.pipeline.stereo_set import decode_stereo_set, thresholded_disparity
+from wave_stereo_ros.pipeline.stereo_set import (
+    OutputSettings,
+    decode_stereo_set,
+    emit_frame_outputs,
+)
 from wave_stereo_ros.pipeline.typestore import serialize
 
 from .frame_stats import FrameStats
@@ -92,6 +96,10 @@ class StereoNode(Node):
         self._info_pub = self.create_publisher(StereoInferenceInfo, '~/inference_info',
                                                reliable)
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', reliable)
+        self._output_pubs = {'disparity': self._disparity_pub, 'points2': self._cloud_pub,
+                             'disparity/color': self._color_pub,
+                             'confidence': self._confidence_pub,
+                             'inference_info': self._info_pub}
 
         self._inputs = self._subscribe(settings)
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -187,31 +195,21 @@ class StereoNode(Node):
                        f'{left.shape[:2]} image; its results must be at the input resolution')
             return
 
-        header = outputs.copy_header(left_image.header)
-        disparity = thresholded_disparity(result, settings['confidence_threshold'])
-        search_range = outputs.DisparityRange(0.0, float(settings['max_disparity']))
-        self._disparity_pub.publish(serialize(
-            outputs.disparity_image(header, disparity, camera, search_range)))
-
-        cloud_started = time.perf_counter()
-        if settings['publish_point_cloud'] and self._cloud_pub.get_subscription_count() > 0:
-            self._cloud_pub.publish(serialize(outputs.point_cloud(
-                header, disparity, camera,
-                rgb=left if settings['point_cloud.use_color'] else None,
-                min_depth=settings['point_cloud.min_depth'],
-                max_depth=settings['point_cloud.max_depth'],
-                decimation=settings['point_cloud.decimation'])))
-        point_cloud_ms = (time.perf_counter() - cloud_started) * 1e3
-        if self._color_pub.get_subscription_count() > 0:
-            self._color_pub.publish(serialize(
-                outputs.color_image(header, disparity, search_range)))
-        if self._confidence_pub.get_subscription_count() > 0:
-            self._confidence_pub.publish(serialize(
-                outputs.confidence_image(header, result.confidence)))
-
-        self._info_pub.publish(serialize(outputs.inference_info(
-            header, result, decode_ms=decode_ms, point_cloud_ms=point_cloud_ms,
-            total_ms=(time.perf_counter() - started) * 1e3, dropped_frames=self._slot.dropped)))
+        output_settings = OutputSettings(
+            max_disparity=settings['max_disparity'],
+            confidence_threshold=settings['confidence_threshold'],
+            point_cloud=(settings['publish_point_cloud']
+                         and self._cloud_pub.get_subscription_count() > 0),
+            point_cloud_color=settings['point_cloud.use_color'],
+            min_depth=settings['point_cloud.min_depth'],
+            max_depth=settings['point_cloud.max_depth'],
+            decimation=settings['point_cloud.decimation'],
+            color=self._color_pub.get_subscription_count() > 0,
+            confidence=self._confidence_pub.get_subscription_count() > 0)
+        emit_frame_outputs(
+            lambda name, message: self._output_pubs[name].publish(serialize(message)),
+            outputs.copy_header(left_image.header), result, left, camera, output_settings,
+            started=started, decode_ms=decode_ms, dropped_frames=self._slot.dropped)
         self._stats.record_frame((time.monotonic() - arrived) * 1e3)
 
     def _skip(self, reason: str) -> None:

@@ -54,7 +54,10 @@ def sequence_loss(
     mask = valid_mask(ground_truth, valid.bool(), max_disparity)
     if not mask.any():
         zero = initial.sum() * 0 + sum(p.sum() for p in predictions) * 0
-        return {"loss": zero, "initial": zero.detach(), "final_l1": zero.detach()}
+        parts = {"initial": zero.detach(), "final_l1": zero.detach()}
+        if edge_weight > 0:  # every rank logs the same keys, so DDP's reductions pair up
+            parts["edge"] = zero.detach()
+        return {"loss": zero, **parts}
     gt = ground_truth[mask]
     initial_loss = F.smooth_l1_loss(initial[mask], gt, reduction="mean")
     total = initial_weight * initial_loss

@@ -28,11 +28,10 @@ from typing import Dict, List, Tuple
 import numpy as np
 import torch
 import torch.distributed as dist
-import torch.nn.functional as F
 from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader, DistributedSampler
 
-from ..inference.preprocess import IMAGENET_MEAN, IMAGENET_STD, crop_padding, padding_for
+from ..inference.preprocess import crop_padding, normalize_and_pad, padding_for
 from ..model import (
     CheckpointError,
     WaveStereo,
@@ -44,7 +43,7 @@ from ..model.checkpoint import load_state
 from ..offline.metrics import error_counts
 from .augment import AugmentConfig
 from .data import TrainingMixture, build_source, synthetic_config_for
-from .loss import sequence_loss
+from .loss import sequence_loss, valid_mask
 from .synthetic import SyntheticStereoDataset
 
 LAST_CHECKPOINT = "last.pth"
@@ -144,17 +143,13 @@ class Distributed:
 
 
 def network_input(images: torch.Tensor) -> torch.Tensor:
-    """uint8 B×3×H×W RGB → ImageNet-normalised floats, padded top/right to multiples of 32.
+    """uint8 B×3×H×W RGB → the network's input, padded top/right to multiples of 32.
 
     The padding is the release's (edge replication); :func:`crop_padding` with
     ``padding_for`` of the crop undoes it on the predictions, so crops such as the paper's
     320×720 need not be multiples of 32.
     """
-    mean = torch.tensor(IMAGENET_MEAN, device=images.device).view(1, 3, 1, 1)
-    std = torch.tensor(IMAGENET_STD, device=images.device).view(1, 3, 1, 1)
-    x = (images.float() / 255.0 - mean) / std
-    pad = padding_for(tuple(x.shape[-2:]))
-    return F.pad(x, (0, pad[1], pad[0], 0), mode="replicate") if any(pad) else x
+    return normalize_and_pad(images, padding_for(tuple(images.shape[-2:])))
 
 
 PHASE_KEYS = ("steps", "batch_size", "crop", "train_iters", "lr", "dataset", "seed")
@@ -280,7 +275,7 @@ class RunLog:
 
 def batch_metrics(prediction: torch.Tensor, ground_truth, valid, max_disp) -> Dict[str, float]:
     """EPE and bad-3 of the final prediction over supervised pixels (for the log)."""
-    mask = valid & (ground_truth > 0) & (ground_truth < max_disp)
+    mask = valid_mask(ground_truth, valid, max_disp)
     if not mask.any():
         return {"epe": float("nan"), "bad3": float("nan")}
     error = (prediction.detach().float() - ground_truth).abs()[mask]

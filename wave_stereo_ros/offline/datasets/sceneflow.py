@@ -14,7 +14,7 @@ from typing import List
 import numpy as np
 
 from ..pfm import read_pfm
-from ._common import DatasetError, Scene, finish_sample, read_rgb, require
+from ._common import Scene, finish_sample, read_rgb, require
 
 PASSES = ("frames_finalpass", "frames_cleanpass")
 
@@ -41,8 +41,6 @@ def find_sceneflow(path) -> List[Scene]:
         if pass_index is None:
             continue
         relative = Path(*parts[pass_index + 1:])
-        if relative.parts[-2] != "left":
-            raise DatasetError(f"{left_path}: expected a .../left/<frame>.png layout.")
         base = Path(*parts[:pass_index])
         right_path = base / parts[pass_index] / relative.parent.parent / "right" / relative.name
         disparity_path = (base / "disparity" / relative).with_suffix(".pfm")
