@@ -8,6 +8,7 @@ therefore also guards.
 """
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -222,3 +223,29 @@ def test_evaluate_refuses_ambiguous_or_missing_sources(tmp_path, capsys):
     assert evaluate.main([str(output_bag), "--gt-dir", str(tmp_path / "empty"), "--format",
                           "booster"]) == 1
     assert "No booster scenes" in capsys.readouterr().err
+
+
+def test_bundled_sample_reproduces_the_model_cards_side_by_side_scores(tmp_path, capsys):
+    shipped = json.loads((Path(evaluate.__file__).parents[1] / "weights" / "metrics.json")
+                         .read_text())["motorcycle"]
+    scores_path = tmp_path / "scores.json"
+    assert evaluate.main(["--bundled-sample", "--device", "cpu", "--json",
+                          str(scores_path)]) == 0
+    table = capsys.readouterr().out
+    assert "| OpenCV StereoSGBM (reference settings) | 26.8 | 25.3 | 24.6 | 6.10 |" in table
+    scores = json.loads(scores_path.read_text())
+    network, = scores["wave_stereo"]
+    assert network["iterations"] == 8
+    assert network["pixels"] == scores["sgbm"]["pixels"]
+    for key in ("bad1", "bad2", "bad3", "epe"):
+        assert network[key] == pytest.approx(shipped["wave_stereo"][0][key], abs=0.1), key
+        assert scores["sgbm"][key] == pytest.approx(shipped["sgbm"][key], abs=1e-6), key
+
+
+def test_bundled_sample_and_a_results_bag_exclude_each_other(tmp_path, capsys):
+    for argv in (["--bundled-sample", str(tmp_path)], []):
+        with pytest.raises(SystemExit) as stop:
+            evaluate.main(argv)
+        assert stop.value.code == 2
+    err = capsys.readouterr().err
+    assert "not both" in err and "RESULTS_BAG is required" in err

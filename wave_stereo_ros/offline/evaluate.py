@@ -1,5 +1,9 @@
 """``evaluate RESULTS_BAG``: score replayed disparity against ground truth, per frame and in total.
 
+``evaluate --bundled-sample`` instead scores the engine's weights and OpenCV StereoSGBM side
+by side on the bundled Motorcycle pair (:mod:`.sgbm_comparison`), the check of the default
+weights.
+
 Ground truth comes from a topic (``--gt-topic``, in the results bag or ``--gt-bag``) matched by
 header stamp — a stereo_msgs/DisparityImage, or a 32FC1 Image holding raw ``d`` (non-finite or
 ≤ 0 = unknown) — or from dataset files (``--gt-dir`` + ``--format``) matched through the scene
@@ -33,6 +37,7 @@ from ..pipeline.sync import stamp_nanoseconds
 from .dataset_to_bag import GT_DISPARITY, GT_NONOCC, GT_SCENE, LEFT_INFO, RIGHT_INFO
 from .datasets import FORMATS, DatasetError, find_scenes
 from .metrics import ErrorCounts, error_counts, total
+from .sgbm_comparison import compare, format_table
 from .visualize import colourise_disparity, colourise_error, plot_per_frame, write_png
 
 DISPARITY_IMAGE = "stereo_msgs/msg/DisparityImage"
@@ -368,7 +373,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="evaluate", description=__doc__.split("\n\n")[0].replace("``", ""),
         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    parser.add_argument("results_bag", help="bag written by replay_bag")
+    parser.add_argument("results_bag", nargs="?", help="bag written by replay_bag")
     parser.add_argument("--gt-topic", help=f"ground-truth topic, e.g. {GT_DISPARITY}")
     parser.add_argument("--gt-bag", help="bag holding --gt-topic (default: the results bag)")
     parser.add_argument("--gt-dir", help="dataset folder given to dataset_to_bag")
@@ -387,12 +392,44 @@ def build_parser() -> argparse.ArgumentParser:
                         help="score only this region of interest")
     parser.add_argument("--max-images", type=int, default=defaults.max_images,
                         help="write disparity/error PNGs for the first N frames")
+    sample = parser.add_argument_group(
+        "bundled sample", "--bundled-sample scores the network and OpenCV StereoSGBM side by "
+        "side on the bundled Motorcycle pair (500x741, every pixel with ground truth, holes "
+        "scored as disparity 0) instead of a results bag")
+    sample.add_argument("--bundled-sample", action="store_true")
+    sample.add_argument("--weights", default=None,
+                        help="checkpoint to score (default: the bundled default weights)")
+    sample.add_argument("--device", default="auto")
+    sample.add_argument("--iterations", type=int, nargs="+", default=[8],
+                        help="GRU iterations at inference (several: one row each)")
+    sample.add_argument("--json", type=Path, default=None, help="also write the scores here")
     return parser
+
+
+def compare_on_bundled_sample(args) -> int:
+    """Print (and optionally save) the network-vs-SGBM table on the bundled pair."""
+    try:
+        scores = compare(args.weights, args.device, args.iterations)
+    except (ValueError, RuntimeError) as error:
+        print(f"evaluate: {error}", file=sys.stderr)
+        return 1
+    print("Middlebury 2014 Motorcycle, 500x741, all pixels with ground truth, holes = 0")
+    print(format_table(scores))
+    if args.json is not None:
+        args.json.write_text(json.dumps(scores, indent=2) + "\n")
+    return 0
 
 
 def main(argv=None) -> int:
     """Entry point of the ``evaluate`` executable."""
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.bundled_sample:
+        if args.results_bag:
+            parser.error("give either RESULTS_BAG or --bundled-sample, not both")
+        return compare_on_bundled_sample(args)
+    if not args.results_bag:
+        parser.error("RESULTS_BAG is required (or --bundled-sample for the sample check)")
     output = args.output or f"{str(args.results_bag).rstrip('/')}_evaluation"
     options = EvaluationOptions(
         disparity_topic=args.disparity_topic, gt_topic=args.gt_topic, gt_bag=args.gt_bag,

@@ -5,7 +5,8 @@
 1. reads the run's latest resumable checkpoint (``RUN/last.pth``, or ``--checkpoint``);
 2. writes ``wave_stereo_ros/weights/default.pth``: fp16 state_dict + config via the model's
    ``save_checkpoint``, plus a ``training`` record (steps, seed, data, wall time);
-3. scores it against OpenCV StereoSGBM on the held-out Motorcycle pair (``compare_sgbm``);
+3. scores it against OpenCV StereoSGBM on the held-out Motorcycle pair, as
+   ``evaluate --bundled-sample`` does;
 4. writes ``MODEL_CARD.md`` beside it from the run's logs and those scores.
 
 A later session continues training from the committed file with
@@ -26,7 +27,7 @@ import torch
 from ..inference import DEFAULT_WEIGHTS
 from ..model import CheckpointError, WaveStereo, WaveStereoConfig, read_checkpoint, save_checkpoint
 from ..model.checkpoint import load_state
-from .compare_sgbm import compare, format_table
+from ..offline.sgbm_comparison import compare, format_table
 from .train import LAST_CHECKPOINT
 
 MAX_BYTES = 16 * 1024 * 1024
@@ -115,7 +116,7 @@ def model_card(record: Dict, scores: Dict, train_rows, val_rows) -> str:
         "Middlebury 2014 Motorcycle as bundled with scikit-image (500×741), every pixel with "
         "ground truth, holes scored as disparity 0 (the convention of the SGBM reference, "
         "bad-3 24.6 %, EPE 6.10 px). Reproduce with "
-        "`python -m wave_stereo_ros.training.compare_sgbm`.",
+        "`ros2 run wave_stereo_ros evaluate --bundled-sample`.",
         "",
         format_table(scores),
         "",

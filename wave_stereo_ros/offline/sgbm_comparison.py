@@ -1,6 +1,6 @@
 """Score network weights and OpenCV StereoSGBM side by side on the bundled Motorcycle pair.
 
-``python -m wave_stereo_ros.training.compare_sgbm [--weights PATH] [--json OUT]``
+``evaluate --bundled-sample [--weights PATH] [--iterations N ...] [--json OUT]``
 
 Full resolution of the bundled pair (500×741), over every pixel with ground truth. Holes
 (invalid or missing predictions) are scored as disparity 0, so they count as errors in
@@ -8,19 +8,15 @@ bad-1/2/3 and add their full error to EPE: the convention of the issue's SGBM re
 (bad-3 24.6 %, EPE 6.10 px). Motorcycle is the held-out check: nothing here feeds training.
 """
 
-import argparse
-import json
-import sys
 import time
-from pathlib import Path
 from typing import Dict, Sequence
 
 import cv2
 import numpy as np
 
-from ..inference import DEFAULT_WEIGHTS, StereoEngine
-from ..offline.metrics import error_counts
-from ..offline.sample import load_motorcycle
+from ..inference import StereoEngine
+from .metrics import error_counts
+from .sample import load_motorcycle
 
 # The issue's reference run: 3-way mode, 128 disparities, 5×5 blocks, P1/P2 for 3 channels.
 SGBM_SETTINGS = dict(minDisparity=0, numDisparities=128, blockSize=5, P1=8 * 3 * 25,
@@ -60,7 +56,7 @@ def compare(weights=None, device: str = "auto", iterations: Sequence[int] = (8,)
         result = engine.infer(sample.left_rgb, sample.right_rgb)
         rows.append({**score_with_holes_as_zero(result.disparity, sample.disparity),
                      "seconds": time.perf_counter() - started, "iterations": count,
-                     "device": engine.device, "weights": str(weights or DEFAULT_WEIGHTS)})
+                     "device": engine.device, "weights": str(weights or "bundled default")})
     started = time.perf_counter()
     sgbm = sgbm_disparity(sample.left_rgb, sample.right_rgb)
     sgbm_seconds = time.perf_counter() - started
@@ -80,30 +76,3 @@ def format_table(scores: Dict) -> str:
         lines.append(f"| {name} | {s['bad1']:.1f} | {s['bad2']:.1f} | {s['bad3']:.1f} | "
                      f"{s['epe']:.2f} | {s['density']:.1f} |")
     return "\n".join(lines)
-
-
-def main(argv=None) -> int:
-    """Print the comparison table (and write JSON if asked)."""
-    parser = argparse.ArgumentParser(prog="python -m wave_stereo_ros.training.compare_sgbm",
-                                     description=__doc__.split("\n\n")[0])
-    parser.add_argument("--weights", default=None,
-                        help=f"checkpoint to score (default: {DEFAULT_WEIGHTS})")
-    parser.add_argument("--device", default="auto")
-    parser.add_argument("--iterations", type=int, nargs="+", default=[8],
-                        help="GRU iterations at inference (several: one row each)")
-    parser.add_argument("--json", type=Path, default=None, help="also write the scores here")
-    args = parser.parse_args(argv)
-    try:
-        scores = compare(args.weights, args.device, args.iterations)
-    except (ValueError, RuntimeError) as exc:
-        print(f"compare_sgbm: error: {exc}", file=sys.stderr)
-        return 1
-    print("Middlebury 2014 Motorcycle, 500x741, all pixels with ground truth, holes = 0")
-    print(format_table(scores))
-    if args.json is not None:
-        args.json.write_text(json.dumps(scores, indent=2))
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
