@@ -50,8 +50,9 @@ def compare(weights=None, device: str = "auto", iterations: Sequence[int] = (8,)
     """
     sample = load_motorcycle()
     rows = []
+    engine = StereoEngine(weights=weights, device=device)
     for count in iterations:
-        engine = StereoEngine(weights=weights, device=device, iterations=count)
+        engine.configure(iterations=count)
         started = time.perf_counter()
         result = engine.infer(sample.left_rgb, sample.right_rgb)
         rows.append({**score_with_holes_as_zero(result.disparity, sample.disparity),

@@ -20,6 +20,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.utilities import remove_ros_args
 
 from wave_stereo_ros.pipeline.bagio import BagError, deserialize, open_reader, read_messages
+from wave_stereo_ros.pipeline.sync import stamp_nanoseconds
 
 STEREO_INPUTS = ('/stereo/left/image_rect', '/stereo/right/image_rect',
                  '/stereo/left/camera_info', '/stereo/right/camera_info')
@@ -35,11 +36,6 @@ def message_type(typename: str):
         raise BagError(f'message type {typename} is not installed here; source the '
                        'workspace that provides it, or leave its topic out with --topics'
                        ) from None
-
-
-def stamp_of(message) -> tuple:
-    """(sec, nanosec) of a message's header."""
-    return message.header.stamp.sec, message.header.stamp.nanosec
 
 
 class Player:
@@ -63,7 +59,7 @@ class Player:
 
     def _record(self, message):
         with self.lock:
-            self.answered.add(stamp_of(message))
+            self.answered.add(stamp_nanoseconds(message))
 
     def wait_for_subscribers(self, topics, timeout_s: float) -> None:
         """Block until every topic in `topics` that we publish has a subscriber."""
@@ -87,7 +83,8 @@ class Player:
                 time.sleep(delay)
             self.publishers[connection.topic].publish(bytes(raw))
             if connection.topic == stamps_of:
-                played.append(stamp_of(deserialize(raw, connection.msgtype, connection.topic)))
+                message = deserialize(raw, connection.msgtype, connection.topic)
+                played.append(stamp_nanoseconds(message))
         return played
 
     def unanswered(self, stamps) -> list:
