@@ -77,3 +77,18 @@ def test_play_bag_reports_a_missing_subscriber_and_a_missing_bag(tmp_path, spawn
     player = spawn([ros_executable("play_bag"), tmp_path / "absent"])
     assert player.wait(TIMEOUT) == 1
     assert "no such bag" in player.output()
+
+
+def test_play_bag_waits_for_the_expected_answer_topic_and_names_it(tmp_path, contexts, spawn,
+                                                                   ros_executable):
+    # Subscribers on every input but nobody publishing the --expect topic: play_bag must not
+    # start playing into answers it could never receive.
+    _, test_side = contexts
+    listener = test_side.add(Node("input_listener", context=test_side.context))
+    for topic, cls in INPUT_TYPES.items():
+        listener.create_subscription(cls, topic, lambda message: None, RELIABLE)
+    player = spawn([ros_executable("play_bag"), write_input_bag(tmp_path / "in", 1),
+                    "--expect", "/stereo/nobody", "--wait-subscribers", "5"])
+    assert player.wait(TIMEOUT) == 1
+    assert "nothing publishes /stereo/nobody within 5 s" in player.output()
+    assert "published" not in player.output()

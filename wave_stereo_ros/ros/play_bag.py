@@ -52,17 +52,23 @@ class Player:
                            for c in self.connections}
         self.answered = set()
         self.lock = threading.Lock()
+        self.answers = None
         if expect:
             topic, typename = expect
             answer_type = message_type(typename)
-            node.create_subscription(answer_type, topic, self._record, RELIABLE)
+            self.answers = node.create_subscription(answer_type, topic, self._record, RELIABLE)
 
     def _record(self, message):
         with self.lock:
             self.answered.add(stamp_nanoseconds(message))
 
-    def wait_for_subscribers(self, topics, timeout_s: float) -> None:
-        """Block until every topic in `topics` that we publish has a subscriber."""
+    def wait_for_peers(self, topics, timeout_s: float) -> None:
+        """Block until our input topics have subscribers and the answer topic a publisher.
+
+        Only topics in `topics` that we publish are waited for. Without the answer wait,
+        the first answers could go out before discovery matched our subscription, and
+        would be reported missing.
+        """
         waiting = [t for t in dict.fromkeys(topics) if t in self.publishers]
         deadline = time.monotonic() + timeout_s
         while any(self.publishers[t].get_subscription_count() == 0 for t in waiting):
@@ -71,6 +77,11 @@ class Player:
                 raise TimeoutError(f'nobody subscribed to {", ".join(lonely)} within '
                                    f'{timeout_s:g} s; is stereo_node running (and in the same '
                                    'ROS_DOMAIN_ID)?')
+            time.sleep(0.05)
+        while self.answers is not None and self.answers.get_publisher_count() == 0:
+            if time.monotonic() > deadline:
+                raise TimeoutError(f'nothing publishes {self.answers.topic_name} within '
+                                   f'{timeout_s:g} s; check the --expect topic name')
             time.sleep(0.05)
 
     def play(self, rate: float, stamps_of: str) -> list:
@@ -102,7 +113,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--topics', nargs='+', help='play only these topics (default: all)')
     parser.add_argument('--rate', type=float, default=1.0, help='playback speed factor')
     parser.add_argument('--wait-subscribers', type=float, default=120.0, metavar='SECONDS',
-                        help='how long to wait for subscribers on the stereo input topics')
+                        help='how long to wait for subscribers on the stereo input topics '
+                        '(and, with --expect, for its publisher)')
     parser.add_argument('--expect', metavar='TOPIC',
                         help='DisparityImage topic that must answer every played left image, '
                         'e.g. /stereo/disparity')
@@ -131,7 +143,7 @@ def main(argv=None) -> int:
             player = Player(node, reader, args.topics,
                             (args.expect, 'stereo_msgs/msg/DisparityImage') if args.expect
                             else None)
-            player.wait_for_subscribers(STEREO_INPUTS + (args.left_topic,),
+            player.wait_for_peers(STEREO_INPUTS + (args.left_topic,),
                                         args.wait_subscribers)
             started = time.monotonic()
             played = player.play(args.rate, args.left_topic)
