@@ -12,6 +12,7 @@ from wave_stereo_ros.model import (
     WaveStereoConfig,
     fill_deterministic,
     load_checkpoint,
+    model_from_checkpoint,
     read_checkpoint,
     save_checkpoint,
 )
@@ -119,6 +120,27 @@ def test_non_strict_loads_the_matching_part(source, tmp_path):
     fresh = WaveStereo()
     load_checkpoint(fresh, tmp_path / "backbone.pth", strict=False)
     assert torch.equal(fresh.backbone.conv_stem.weight, source.backbone.conv_stem.weight)
+
+
+def test_model_from_checkpoint_builds_the_stored_architecture(source, tmp_path):
+    small = fill_deterministic(WaveStereo(WaveStereoConfig(tf_layers=2, tf_dpt_levels=1)))
+    save_checkpoint(tmp_path / "small.pth", small, note="kept")
+    model, meta = model_from_checkpoint(tmp_path / "small.pth")
+    assert (model.config.tf_layers, model.config.tf_dpt_levels) == (2, 1)
+    assert _same_weights(small, model) and meta["note"] == "kept"
+    # A release-style bare state_dict has no config and gets the released architecture.
+    torch.save(source.state_dict(), tmp_path / "bare.pth")
+    model, _ = model_from_checkpoint(tmp_path / "bare.pth")
+    assert model.config == WaveStereoConfig() and _same_weights(source, model)
+
+
+def test_a_stored_config_the_network_cannot_build_is_named(source, tmp_path):
+    config = {**WaveStereoConfig().to_dict(), "max_disp": 100}
+    torch.save({"state_dict": source.state_dict(), "config": config}, tmp_path / "odd.pth")
+    with pytest.raises(CheckpointError, match="odd.pth has an unusable config: max_disp must"):
+        model_from_checkpoint(tmp_path / "odd.pth")
+    with pytest.raises(WeightsError, match="unusable config.*To fix"):
+        StereoEngine(weights=str(tmp_path / "odd.pth"), device="cpu")
 
 
 def test_engine_wraps_checkpoint_errors_as_weights_error(tmp_path):

@@ -92,6 +92,16 @@ def test_device_and_precision_errors():
         StereoEngine.from_model(model, device="cpu", precision="int8")
     auto = StereoEngine.from_model(model, device="auto")
     assert auto.device == ("cuda:0" if torch.cuda.is_available() else "cpu")
+    with pytest.raises(ValueError, match="either weights .* or model"):
+        StereoEngine(weights="zeroshot.pth", model=model, device="cpu")
+
+
+def test_engine_defaults_are_the_same_from_a_file_and_from_a_model():
+    from_file = StereoEngine(device="cpu")
+    from_model = StereoEngine.from_model(WaveStereo(), device="cpu")
+    settings = ("iterations", "max_disparity", "pgcp_every", "upsample_mode")
+    assert [getattr(from_file, k) for k in settings] == [getattr(from_model, k) for k in settings]
+    assert from_model.iterations == 8 and from_model.pgcp_every == 3
 
 
 def test_bf16_on_cpu_runs_close_to_fp32():

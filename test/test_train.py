@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from wave_stereo_ros.model import read_checkpoint
+from wave_stereo_ros.model import WaveStereo, WaveStereoConfig, read_checkpoint, save_checkpoint
 from wave_stereo_ros.training.train import build_parser, train
 
 REPO = Path(__file__).resolve().parents[1]
@@ -57,6 +57,19 @@ def test_resume_with_a_different_schedule_is_refused(tmp_path):
     run(tmp_path, "--steps", "2", "--stop-at", "1")
     with pytest.raises(ValueError, match="same --steps"):
         run(tmp_path, "--steps", "5", "--resume", "auto")
+
+
+def test_resume_rebuilds_the_architecture_its_checkpoint_stores(tmp_path):
+    # Start from a smaller, non-default network; resuming without repeating --init-weights
+    # must rebuild that network from the run checkpoint, not the default one.
+    start = tmp_path / "two_layer.pth"
+    save_checkpoint(start, WaveStereo(WaveStereoConfig(tf_layers=2)))
+    run(tmp_path / "run", "--steps", "2", "--stop-at", "1", "--init-weights", str(start))
+    summary = run(tmp_path / "run", "--steps", "2", "--resume", "auto")
+    assert summary["step"] == 2
+    _, meta = read_checkpoint(tmp_path / "run" / "last.pth")
+    assert meta["step"] == 2 and meta["config"]["tf_layers"] == 2
+    assert meta["lineage"] == [{"source": str(start)}]
 
 
 def test_fine_tuning_starts_from_given_weights(tmp_path):

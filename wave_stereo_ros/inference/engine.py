@@ -14,10 +14,9 @@ from ..model import (
     WaveStereo,
     WaveStereoConfig,
     fill_deterministic,
+    model_from_checkpoint,
     pgcp_schedule,
-    read_checkpoint,
 )
-from ..model.checkpoint import load_state
 from ..model.config import validate_runtime
 from ..model.precision import resize_fp32
 from .confidence import cost_volume_confidence
@@ -61,11 +60,19 @@ class StereoEngine:
     def __init__(self, weights: Optional[str] = None, device: str = "auto",
                  precision: str = "fp32", iterations: int = 8, max_disparity: float = 192,
                  pgcp_every: int = 3, upsample_mode: str = "consistency_guided",
-                 allow_random_weights: bool = False):
+                 allow_random_weights: bool = False, model: Optional[torch.nn.Module] = None):
+        """Load ``weights`` (see the class notes), or use ``model`` as given (see from_model)."""
+        if model is not None and weights:
+            raise ValueError("pass either weights (a file) or model (a built network), not both")
         torch_device = resolve_device(device)
         autocast_dtype = resolve_precision(precision, torch_device)
-        model = _build_model(weights, allow_random_weights)
-        self._setup(model, torch_device, precision, autocast_dtype)
+        if model is None:
+            model = _build_model(weights, allow_random_weights)
+        self._model = model.to(torch_device).eval()
+        self._device = torch_device
+        self._precision = precision
+        self._autocast_dtype = autocast_dtype
+        self.network_range = float(model.config.max_disp)
         self.configure(iterations=iterations, max_disparity=max_disparity,
                        pgcp_every=pgcp_every, upsample_mode=upsample_mode)
 
@@ -77,20 +84,7 @@ class StereoEngine:
         The model is used as is (moved to ``device`` and put in eval mode, not copied), so
         the engine sees later weight updates; engines built from a file fold BatchNorm.
         """
-        engine = cls.__new__(cls)
-        torch_device = resolve_device(device)
-        engine._setup(model, torch_device, precision, resolve_precision(precision, torch_device))
-        defaults = dict(iterations=8, max_disparity=192, pgcp_every=3,
-                        upsample_mode="consistency_guided")
-        engine.configure(**{**defaults, **settings})
-        return engine
-
-    def _setup(self, model, device, precision, autocast_dtype):
-        self._model = model.to(device).eval()
-        self._device = device
-        self._precision = precision
-        self._autocast_dtype = autocast_dtype
-        self.network_range = float(model.config.max_disp)
+        return cls(device=device, precision=precision, model=model, **settings)
 
     @property
     def device(self) -> str:
@@ -189,18 +183,8 @@ def _build_model(weights, allow_random_weights: bool) -> WaveStereo:
                     "(allow_random_weights=True); the disparity is meaningless", path)
         return fold_batchnorm(fill_deterministic(WaveStereo(WaveStereoConfig())))
     try:
-        state, meta = read_checkpoint(path)
-        config = meta.get("config")
-        try:
-            config = (WaveStereoConfig.from_dict(config) if isinstance(config, dict)
-                      else WaveStereoConfig())
-        except (TypeError, ValueError) as exc:
-            raise WeightsError(f"checkpoint {path} has an unusable config: {exc}") from None
-        model = WaveStereo(config)
-        load_state(model, state, path)
+        model, _ = model_from_checkpoint(path)
     except CheckpointError as exc:
-        if isinstance(exc, WeightsError):
-            raise
         raise WeightsError(f"{exc}. To fix: {WEIGHTS_HELP}") from None
     log.info("loaded weights from %s", path)
     return fold_batchnorm(model)

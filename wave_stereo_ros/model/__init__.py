@@ -29,11 +29,18 @@ Forward: ``model(left, right, iterations=None) -> StereoPrediction``.
 Checkpoints: ``load_checkpoint(model, path)`` (bare state_dict or under ``model``,
 ``state_dict``, ``model_state``, ``model_state_dict``, ``net``, ``network``; ``module.``
 or ``model.`` prefixes; casts to the model's dtype; raises ``CheckpointError``) and
-``save_checkpoint(path, model, dtype=None, **extra)`` (state_dict + config).
+``save_checkpoint(path, model, dtype=None, **extra)`` (state_dict + config);
+``model_from_checkpoint(path)`` builds the architecture a file's config describes and loads it.
 ``fill_deterministic(model, seed)`` regenerates the parity weights.
 """
 
-from .checkpoint import CheckpointError, load_checkpoint, read_checkpoint, save_checkpoint
+from .checkpoint import (
+    CheckpointError,
+    load_checkpoint,
+    model_from_checkpoint,
+    read_checkpoint,
+    save_checkpoint,
+)
 from .config import WaveStereoConfig
 from .deterministic_init import fill_deterministic
 from .wave_stereo import StereoPrediction, WaveStereo, pgcp_schedule
@@ -45,6 +52,7 @@ __all__ = [
     "WaveStereoConfig",
     "fill_deterministic",
     "load_checkpoint",
+    "model_from_checkpoint",
     "pgcp_schedule",
     "read_checkpoint",
     "save_checkpoint",

@@ -6,6 +6,9 @@ from typing import Any, Dict, Mapping, Tuple
 import torch
 from torch import nn
 
+from .config import WaveStereoConfig
+from .wave_stereo import WaveStereo
+
 STATE_DICT_KEYS = ("model", "state_dict", "model_state", "model_state_dict", "net", "network")
 PREFIXES = ("module.", "model.")
 _LISTED = 12
@@ -103,6 +106,24 @@ def load_checkpoint(model: nn.Module, path, strict: bool = True) -> Dict[str, An
     state, meta = read_checkpoint(path)
     load_state(model, state, path, strict)
     return meta
+
+
+def model_from_checkpoint(path) -> Tuple[WaveStereo, Dict[str, Any]]:
+    """Build the architecture a checkpoint describes, load it, and return (model, other entries).
+
+    Our files store their config; the authors' release does not, so it gets the default
+    (released) configuration.
+    """
+    state, meta = read_checkpoint(path)
+    config = meta.get("config")
+    try:
+        config = (WaveStereoConfig.from_dict(config) if isinstance(config, Mapping)
+                  else WaveStereoConfig())
+    except (TypeError, ValueError) as exc:
+        raise CheckpointError(f"checkpoint {path} has an unusable config: {exc}") from None
+    model = WaveStereo(config)
+    load_state(model, state, path)
+    return model, meta
 
 
 def save_checkpoint(path, model: nn.Module, dtype: torch.dtype = None, **extra) -> None:

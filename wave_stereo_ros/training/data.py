@@ -50,11 +50,17 @@ def parse_source_spec(spec: str) -> Tuple[str, str, float]:
     return name, path, weight
 
 
+# Largest synthetic disparity as a fraction of the scene width. Public stereo sets (SceneFlow,
+# KITTI, Middlebury) rarely exceed a quarter of the width; beyond it most of a small crop's
+# pixels leave the right view and teach nothing about matching.
+MAX_DISPARITY_FRACTION = 0.25
+
+
 def synthetic_config_for(crop_size: Sequence[int], margin: float = 1.25) -> SyntheticConfig:
     """Render scenes a little larger than the crop so scale augmentation has room."""
     height, width = (int(np.ceil(side * margin)) for side in crop_size)
     return SyntheticConfig(height=height, width=width,
-                           max_disparity=float(min(160.0, 0.45 * width)))
+                           max_disparity=float(min(160.0, MAX_DISPARITY_FRACTION * width)))
 
 
 def build_source(spec: str, crop_size: Sequence[int], seed: int,

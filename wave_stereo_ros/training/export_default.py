@@ -25,8 +25,7 @@ from typing import Dict, List, Optional
 import torch
 
 from ..inference import DEFAULT_WEIGHTS
-from ..model import CheckpointError, WaveStereo, WaveStereoConfig, read_checkpoint, save_checkpoint
-from ..model.checkpoint import load_state
+from ..model import CheckpointError, model_from_checkpoint, save_checkpoint
 from ..offline.sgbm_comparison import compare, format_table
 from .train import LAST_CHECKPOINT
 
@@ -35,11 +34,9 @@ MAX_BYTES = 16 * 1024 * 1024
 
 def export_weights(checkpoint: Path, out: Path, hardware: str) -> Dict:
     """Write the fp16 weights file and return the training record stored in it."""
-    state, meta = read_checkpoint(checkpoint)
+    model, meta = model_from_checkpoint(checkpoint)
     if "config" not in meta:
         raise ValueError(f"{checkpoint} has no config; export a checkpoint written by train")
-    model = WaveStereo(WaveStereoConfig.from_dict(meta["config"]))
-    load_state(model, state, checkpoint)
     args = meta.get("args", {})
     record = {
         "step": int(meta.get("step", 0)),

@@ -23,7 +23,7 @@ import sys
 import time
 from contextlib import nullcontext
 from pathlib import Path
-from typing import Dict, List, Tuple
+from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 import torch
@@ -36,10 +36,9 @@ from ..model import (
     CheckpointError,
     WaveStereo,
     WaveStereoConfig,
-    read_checkpoint,
+    model_from_checkpoint,
     save_checkpoint,
 )
-from ..model.checkpoint import load_state
 from ..offline.metrics import error_counts
 from .augment import AugmentConfig
 from .data import TrainingMixture, build_source, synthetic_config_for
@@ -171,22 +170,31 @@ def earlier_phases(path, meta) -> List[Dict]:
     return [{"source": str(path)}]
 
 
-def build_model(args) -> Tuple[WaveStereo, List[Dict]]:
-    """Create the network (architecture and weights from --init-weights if given).
+def resume_path(args) -> Optional[Path]:
+    """Find the run checkpoint to continue: ``--resume PATH``, or for ``auto`` the run's own."""
+    if args.resume == "auto":
+        last = args.out / LAST_CHECKPOINT
+        return last if last.exists() else None
+    return Path(args.resume) if args.resume else None
 
-    Also returns the lineage of the starting weights (empty for a random start).
+
+def build_model(args, resume: Optional[Path]) -> Tuple[WaveStereo, List[Dict], Dict]:
+    """Create the network: from the run being resumed, else --init-weights, else at random.
+
+    A resumed run rebuilds the architecture its own checkpoint stores, so it does not depend
+    on the command line repeating --init-weights. Also returns the lineage of the starting
+    weights (empty for a random start) and the resumed checkpoint's other entries (or {}).
     """
-    config, state, lineage = WaveStereoConfig(), None, []
-    if args.init_weights is not None:
-        state, meta = read_checkpoint(args.init_weights)
-        if "config" in meta:
-            config = WaveStereoConfig.from_dict(meta["config"])
-        lineage = earlier_phases(args.init_weights, meta)
-    config.train_iters = args.train_iters
-    model = WaveStereo(config)
-    if state is not None:
-        load_state(model, state, args.init_weights)
-    return model, lineage
+    if resume is not None:
+        model, run_state = model_from_checkpoint(resume)
+        lineage = list(run_state.get("lineage", []))
+    elif args.init_weights is not None:
+        model, meta = model_from_checkpoint(args.init_weights)
+        lineage, run_state = earlier_phases(args.init_weights, meta), {}
+    else:
+        model, lineage, run_state = WaveStereo(WaveStereoConfig()), [], {}
+    model.config.train_iters = args.train_iters
+    return model, lineage, run_state
 
 
 def build_optimiser(model, args):
@@ -221,24 +229,24 @@ def save_resumable(path: Path, model, optimiser, scheduler, scaler, step: int, a
     os.replace(tmp, path)
 
 
-def load_resumable(path: Path, model, optimiser, scheduler, scaler, device: torch.device):
-    """Restore a run saved by :func:`save_resumable`; returns (step, wall seconds so far)."""
-    state, meta = read_checkpoint(path)
-    missing = [k for k in ("optimiser", "scheduler", "step") if k not in meta]
+def restore_run(path: Path, run_state: Dict, optimiser, scheduler, scaler,
+                device: torch.device):
+    """Continue a run saved by :func:`save_resumable`; returns (step, wall seconds so far)."""
+    missing = [k for k in ("optimiser", "scheduler", "step") if k not in run_state]
     if missing:
         raise ValueError(f"{path} is a weights file, not a resumable run checkpoint (no "
                          f"{', '.join(missing)}); use --init-weights to start from it instead")
-    if meta["scheduler"]["total_steps"] != scheduler.total_steps:
-        raise ValueError(f"{path} was saved by a run of {meta['scheduler']['total_steps'] - 1} "
-                         f"steps; resume with the same --steps (or --init-weights to restart)")
-    load_state(model, state, path)
-    optimiser.load_state_dict(meta["optimiser"])
-    scheduler.load_state_dict(meta["scheduler"])
-    scaler.load_state_dict(meta["scaler"])
-    torch.set_rng_state(meta["rng"]["cpu"])
-    if device.type == "cuda" and "cuda" in meta["rng"]:
-        torch.cuda.set_rng_state(meta["rng"]["cuda"], device)
-    return int(meta["step"]), float(meta.get("wall_seconds", 0.0))
+    if run_state["scheduler"]["total_steps"] != scheduler.total_steps:
+        raise ValueError(f"{path} was saved by a run of "
+                         f"{run_state['scheduler']['total_steps'] - 1} steps; resume with the "
+                         f"same --steps (or --init-weights to restart)")
+    optimiser.load_state_dict(run_state["optimiser"])
+    scheduler.load_state_dict(run_state["scheduler"])
+    scaler.load_state_dict(run_state["scaler"])
+    torch.set_rng_state(run_state["rng"]["cpu"])
+    if device.type == "cuda" and "cuda" in run_state["rng"]:
+        torch.cuda.set_rng_state(run_state["rng"]["cuda"], device)
+    return int(run_state["step"]), float(run_state.get("wall_seconds", 0.0))
 
 
 class RunLog:
@@ -347,7 +355,8 @@ def _train(args, dist_info: Distributed, device: torch.device) -> Dict[str, floa
     if batches_per_epoch < 1:
         raise ValueError("--epoch-samples is smaller than one global batch; raise it")
 
-    model, lineage = build_model(args)
+    resume = resume_path(args)
+    model, lineage, run_state = build_model(args, resume)
     model.to(device)
     model.train()
     optimiser, scheduler = build_optimiser(model, args)
@@ -358,12 +367,8 @@ def _train(args, dist_info: Distributed, device: torch.device) -> Dict[str, floa
 
     args.out.mkdir(parents=True, exist_ok=True)
     step, wall_before = 0, 0.0
-    resume = args.resume
-    if resume == "auto":
-        resume = args.out / LAST_CHECKPOINT if (args.out / LAST_CHECKPOINT).exists() else None
-    if resume:
-        step, wall_before = load_resumable(Path(resume), model, optimiser, scheduler, scaler,
-                                           device)
+    if resume is not None:
+        step, wall_before = restore_run(resume, run_state, optimiser, scheduler, scaler, device)
     # The release's module tree carries one residual unit (PGCP's final_refine
     # res_conf_unit1) that its forward never uses, so DDP must look for unused parameters.
     network = (DistributedDataParallel(model, device_ids=[device] if device.type == "cuda"
