@@ -38,6 +38,14 @@ def message_type(typename: str):
                        ) from None
 
 
+def _poll_until(ready, deadline: float, failure) -> None:
+    """Poll `ready()` until it holds; past `deadline`, raise TimeoutError(failure())."""
+    while not ready():
+        if time.monotonic() > deadline:
+            raise TimeoutError(failure())
+        time.sleep(0.05)
+
+
 class Player:
     """Publishes one bag's messages from an rclpy node and collects answers on a topic."""
 
@@ -71,18 +79,17 @@ class Player:
         """
         waiting = [t for t in dict.fromkeys(topics) if t in self.publishers]
         deadline = time.monotonic() + timeout_s
-        while any(self.publishers[t].get_subscription_count() == 0 for t in waiting):
-            if time.monotonic() > deadline:
-                lonely = [t for t in waiting if self.publishers[t].get_subscription_count() == 0]
-                raise TimeoutError(f'nobody subscribed to {", ".join(lonely)} within '
-                                   f'{timeout_s:g} s; is stereo_node running (and in the same '
-                                   'ROS_DOMAIN_ID)?')
-            time.sleep(0.05)
-        while self.answers is not None and self.answers.get_publisher_count() == 0:
-            if time.monotonic() > deadline:
-                raise TimeoutError(f'nothing publishes {self.answers.topic_name} within '
-                                   f'{timeout_s:g} s; check the --expect topic name')
-            time.sleep(0.05)
+
+        def lonely():
+            return [t for t in waiting if self.publishers[t].get_subscription_count() == 0]
+
+        _poll_until(lambda: not lonely(), deadline, lambda: (
+            f'nobody subscribed to {", ".join(lonely())} within {timeout_s:g} s; is '
+            'stereo_node running (and in the same ROS_DOMAIN_ID)?'))
+        if self.answers is not None:
+            _poll_until(lambda: self.answers.get_publisher_count() > 0, deadline, lambda: (
+                f'nothing publishes {self.answers.topic_name} within {timeout_s:g} s; '
+                'check the --expect topic name'))
 
     def play(self, rate: float, stamps_of: str) -> list:
         """Publish every message at its recorded spacing; return the stamps seen on `stamps_of`."""
@@ -143,8 +150,7 @@ def main(argv=None) -> int:
             player = Player(node, reader, args.topics,
                             (args.expect, 'stereo_msgs/msg/DisparityImage') if args.expect
                             else None)
-            player.wait_for_peers(STEREO_INPUTS + (args.left_topic,),
-                                        args.wait_subscribers)
+            player.wait_for_peers(STEREO_INPUTS + (args.left_topic,), args.wait_subscribers)
             started = time.monotonic()
             played = player.play(args.rate, args.left_topic)
         finally:
