@@ -240,6 +240,7 @@ def test_bundled_sample_reproduces_the_model_cards_side_by_side_scores(tmp_path,
     for key in ("bad1", "bad2", "bad3", "epe"):
         assert network[key] == pytest.approx(shipped["wave_stereo"][0][key], abs=0.1), key
         assert scores["sgbm"][key] == pytest.approx(shipped["sgbm"][key], abs=1e-6), key
+    assert network["bad3"] < scores["sgbm"]["bad3"], "the bundled weights must beat SGBM's bad-3"
 
 
 def test_bundled_sample_and_a_results_bag_exclude_each_other(tmp_path, capsys):

@@ -76,6 +76,9 @@ def test_export_writes_small_fp16_weights_the_engine_loads(tmp_path):
               "sgbm": dict(bad1=26.8, bad2=25.3, bad3=24.6, epe=6.1, density=79.5)}
     card = model_card(record, scores, [], [])
     assert "do not reach the SGBM bad-3 bar" in card and "| 70.0 |" in card
+    scores["wave_stereo"][0]["bad3"] = 20.0
+    card = model_card(record, scores, [], [])
+    assert "These weights beat the SGBM bad-3 bar." in card and "do not reach" not in card
 
 
 def test_sgbm_baseline_reproduces_the_issue_reference():
