@@ -15,6 +15,7 @@
     approximate_sync: false
     slop: 0.01                # seconds, approximate sync only
     queue_size: 10
+    future_stamp_tolerance: 1.0   # seconds; inputs stamped further ahead of the clock are rejected
     reliable_qos: false       # true for `ros2 bag play`; false = SensorData (best effort)
 
     # Outputs. Cloud, colour and confidence are only computed while they have subscribers.

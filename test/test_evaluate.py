@@ -177,7 +177,8 @@ def test_a_skipped_pair_counts_as_holes(tmp_path):
 
     summary = replay(input_bag, output_bag, FailSecond(), ReplayOptions())
     assert summary.processed == 1 and sum(summary.skipped.values()) == 1
-    assert "CUDA out of memory" in next(iter(summary.skipped))
+    assert summary.skipped == {"inference": 1}
+    assert "CUDA out of memory" in summary.examples["inference"]
     result = evaluate.evaluate(output_bag, tmp_path / "eval", evaluate.EvaluationOptions(
         gt_topic="/stereo/gt/disparity"))
     assert result["frames"] == 2 and result["missing_predictions"] == 1
@@ -207,6 +208,38 @@ def test_32fc1_ground_truth_image_is_raw_disparity(tmp_path):
     summary = evaluate.evaluate(with_image, tmp_path / "eval",
                                 evaluate.EvaluationOptions(gt_topic="/gt/raw"))
     check_summary(summary, "middlebury", len(names))
+
+
+@pytest.mark.parametrize("change, text", [
+    ("size", "the prediction is 40x25 but its ground truth is 32x25"),
+    ("encoding", "/gt/raw holds 'mono16' images, but disparity is read from 32FC1 images"),
+])
+def test_ground_truth_of_another_size_or_encoding_is_a_clear_error(tmp_path, capsys, change,
+                                                                   text):
+    from wave_stereo_ros.pipeline.bagio import BagWriter, open_reader, read_messages
+    from wave_stereo_ros.pipeline.image_codec import image_message
+    from wave_stereo_ros.pipeline.typestore import deserialize
+
+    _, _, output_bag = run_round_trip("middlebury", tmp_path)
+    changed = tmp_path / "changed"
+    reader = open_reader(output_bag)
+    with BagWriter(changed) as bag:
+        for connection in reader.connections:
+            bag.copy_topic(connection)
+        for connection, log_time, raw in read_messages(reader, reader.connections):
+            bag.write_raw(connection.topic, log_time, raw)
+            if connection.topic == "/stereo/gt/disparity":
+                header = deserialize(raw, connection.msgtype).header
+                gt = np.nan_to_num(ground_truth(), nan=0.0)
+                if change == "size":
+                    bag.write("/gt/raw", log_time, image_message(header, gt[:, :32], "32FC1"))
+                else:
+                    bag.write("/gt/raw", log_time,
+                              image_message(header, gt.astype(np.uint16), "mono16"))
+    reader.close()
+    assert evaluate.main([str(changed), "--gt-topic", "/gt/raw",
+                          "--output", str(tmp_path / "eval")]) == 1
+    assert text in capsys.readouterr().err
 
 
 def test_evaluate_refuses_ambiguous_or_missing_sources(tmp_path, capsys):

@@ -9,6 +9,6 @@ from conftest import PACKAGE, REPO
 
 def test_package_tests_and_setup_pass_ruff():
     ruff = Path(sys.executable).with_name('ruff')
-    result = subprocess.run([ruff, 'check', '--no-cache', PACKAGE, 'test', 'setup.py'],
+    result = subprocess.run([ruff, 'check', '--no-cache', PACKAGE, 'test', 'scripts', 'setup.py'],
                             cwd=REPO, capture_output=True, text=True, timeout=120)
     assert result.returncode == 0, result.stdout + result.stderr

@@ -8,6 +8,7 @@ disparity exactly, so the published numbers can be checked against the geometry.
 runs the real StereoEngine with random weights, where only shapes and settings matter.
 """
 
+import contextlib
 import threading
 import time
 
@@ -26,7 +27,7 @@ from stereo_msgs.msg import DisparityImage
 
 from wave_stereo_ros.inference.result import StereoResult
 from wave_stereo_ros.msg import StereoInferenceInfo
-from wave_stereo_ros.ros import stereo_node
+from wave_stereo_ros.ros import stereo_inputs, stereo_node
 from wave_stereo_ros.ros.stereo_node import StereoNode
 
 HEIGHT, WIDTH = 48, 64
@@ -330,11 +331,27 @@ class Harness:
         self.node_side.close()
 
 
-@pytest.fixture(scope='module')
-def harness():
-    harness = Harness(max_disparity=MAX_DISPARITY)
-    yield harness
-    harness.close()
+SYNCHRONIZERS = {'message_filters': 'message_filters', 'fallback': 'wave_stereo_ros.pipeline.sync'}
+
+
+@contextlib.contextmanager
+def synchronizer(name):
+    """Make nodes created inside use the `name` synchroniser ('message_filters' or 'fallback')."""
+    with pytest.MonkeyPatch.context() as patch:
+        if name == 'fallback':
+            patch.setattr(stereo_inputs, 'message_filters', None)
+        elif stereo_inputs.message_filters is None:
+            pytest.skip('message_filters is not installed (a ROS install has it)')
+        yield SYNCHRONIZERS[name]
+
+
+@pytest.fixture(scope='module', params=sorted(SYNCHRONIZERS))
+def harness(request):
+    with synchronizer(request.param) as implementation:
+        harness = Harness(max_disparity=MAX_DISPARITY)
+        assert harness.node._inputs.implementation == implementation
+        yield harness
+        harness.close()
 
 
 def disparity_array(msg):
@@ -355,8 +372,6 @@ def cloud_array(msg):
 # Tests ---------------------------------------------------------------------------------
 
 def test_known_pair_gives_disparity_and_cloud_with_the_right_geometry(harness):
-    assert harness.node._inputs.implementation in ('message_filters',
-                                                   'wave_stereo_ros.pipeline.sync')
     left, right, truth = synthetic_pair()
     stamp, disparity = harness.frame()
     assert disparity.header.stamp == stamp
@@ -583,7 +598,34 @@ def negative_baseline(stamp):
     return messages
 
 
+def calibration_entry(side, field, index, value):
+    """Make sets whose `side` camera_info has `value` at `field`[index]."""
+    def build(stamp):
+        messages = stereo_set(stamp)
+        info = messages[2 if side == 'left' else 3]
+        values = list(getattr(info, field))
+        values[index] = value
+        setattr(info, field, values)
+        return messages
+    build.__name__ = f'{side}_{field}{index}_{value}'
+    return build
+
+
+NAN, INF = float('nan'), float('inf')
+
+
 @pytest.mark.parametrize('make, text', [
+    (calibration_entry('left', 'p', 0, NAN), 'left camera_info P[0] is nan'),
+    (calibration_entry('left', 'p', 0, INF), 'left camera_info P[0] is inf'),
+    (calibration_entry('left', 'p', 2, INF), 'left camera_info P[2] is inf'),
+    (calibration_entry('right', 'p', 2, -INF), 'right camera_info P[2] is -inf'),
+    (calibration_entry('right', 'p', 3, -INF), 'right camera_info P[3] is -inf'),
+    (calibration_entry('left', 'p', 5, NAN), 'left camera_info P[5] is nan'),
+    (calibration_entry('left', 'p', 6, INF), 'left camera_info P[6] is inf'),
+    (calibration_entry('right', 'k', 4, NAN), 'right camera_info K[4] is nan'),
+    (calibration_entry('left', 'r', 8, -INF), 'left camera_info R[8] is -inf'),
+    (calibration_entry('right', 'p', 2, 1e300), 'cx_left - cx_right = -1e+300'),
+    (calibration_entry('right', 'p', 3, -1e300), 'T (baseline) = 1e+298'),
     (bad_encoding, 'unsupported encoding'),
     (truncated_data, 'step × height'),
     (size_mismatch, 'left image is 64x48 but right is 56x48'),

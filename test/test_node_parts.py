@@ -1,10 +1,11 @@
-"""The node's pure-Python parts: newest-set handoff, frame statistics, parameter table."""
+"""The node's pure-Python parts: newest-set handoff, statistics, callback guard, parameters."""
 
 import threading
 import time
 
 import pytest
 
+from wave_stereo_ros.ros.callback_guard import CallbackGuard
 from wave_stereo_ros.ros.frame_stats import FrameStats
 from wave_stereo_ros.ros.latest_slot import LatestSlot
 from wave_stereo_ros.ros.parameters import DEFAULTS, PARAMETERS, cross_check, engine_arguments
@@ -59,16 +60,23 @@ def test_stats_rate_percentiles_and_last_error():
     assert percentiles['p50'] == pytest.approx(15.5)
     assert percentiles['p99'] == pytest.approx(19.91)
     assert stats.seconds_since_error() is None
-    stats.record_skip('left: unsupported encoding')
+    stats.record_skip('encoding', 'left: unsupported encoding')
     clock.now += 3.0
     assert (stats.skipped, stats.last_error) == (1, 'left: unsupported encoding')
     assert stats.seconds_since_error() == pytest.approx(3.0)
+    stats.record_rejection('stamp', 'left/image_rect: header.stamp.sec is -1')
+    stats.record_skip('encoding', "right: unsupported encoding '32FC1'")
+    assert (stats.skipped, stats.rejected) == (2, 1)
+    assert stats.problems_by_kind() == {'encoding': 2, 'stamp': 1}
+    assert stats.last_error == "right: unsupported encoding '32FC1'"
+    assert stats.seconds_since_error() == pytest.approx(0.0)
 
 
 def test_parameter_table_matches_the_issue_list():
     assert [spec.name for spec in PARAMETERS] == [
         'weights', 'device', 'precision', 'iterations', 'max_disparity', 'pgcp_every',
-        'upsample_mode', 'approximate_sync', 'slop', 'queue_size', 'reliable_qos',
+        'upsample_mode', 'approximate_sync', 'slop', 'queue_size', 'future_stamp_tolerance',
+        'reliable_qos',
         'publish_point_cloud', 'point_cloud.use_color', 'point_cloud.min_depth',
         'point_cloud.max_depth', 'point_cloud.decimation', 'confidence_threshold']
     iterations = next(spec for spec in PARAMETERS if spec.name == 'iterations').descriptor()
@@ -86,66 +94,34 @@ def test_cross_check_and_engine_arguments():
         'max_disparity': 192, 'pgcp_every': 3, 'upsample_mode': 'consistency_guided'}
 
 
-class FakeMessageFilters:
-    """Records how StereoInputs drives message_filters' documented Jazzy API."""
-
+class ListLogger:
     def __init__(self):
-        self.calls = []
-        fake = self
+        self.lines = []
 
-        class Subscriber:
-            def __init__(self, node, msg_type, topic, *, qos_profile):
-                fake.calls.append(('Subscriber', topic, qos_profile.reliability,
-                                   qos_profile.depth))
-                self.sub = node.create_subscription(msg_type, topic, lambda msg: None,
-                                                    qos_profile)
-
-        class TimeSynchronizer:
-            def __init__(self, filters, queue_size):
-                fake.calls.append(('TimeSynchronizer', len(filters), queue_size))
-
-            def registerCallback(self, callback):  # noqa: N802 (message_filters' name)
-                fake.callback = callback
-
-        class ApproximateTimeSynchronizer(TimeSynchronizer):
-            def __init__(self, filters, queue_size, slop):
-                fake.calls.append(('ApproximateTimeSynchronizer', len(filters), queue_size,
-                                   slop))
-
-        self.Subscriber = Subscriber
-        self.TimeSynchronizer = TimeSynchronizer
-        self.ApproximateTimeSynchronizer = ApproximateTimeSynchronizer
+    def error(self, text):
+        self.lines.append(text)
 
 
-@pytest.mark.parametrize('approximate', [False, True])
-def test_message_filters_is_used_with_its_jazzy_api_when_importable(monkeypatch, approximate):
-    rclpy = pytest.importorskip('rclpy')
-    from rclpy.qos import ReliabilityPolicy
+def test_callback_guard_counts_per_kind_logs_each_kind_once_and_returns_the_fallback():
+    logger = ListLogger()
+    guard = CallbackGuard(logger)
 
-    from wave_stereo_ros.ros import stereo_inputs
+    def callback(value):
+        if value < 0:
+            raise ValueError(f'negative {value}')
+        if value == 0:
+            raise ZeroDivisionError('zero')
+        return value * 2
 
-    fake = FakeMessageFilters()
-    monkeypatch.setattr(stereo_inputs, 'message_filters', fake)
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    node = rclpy.create_node('inputs_probe', context=context)
-    try:
-        received = []
-        inputs = stereo_inputs.StereoInputs(
-            node, lambda *msgs: received.append(msgs), approximate=approximate, slop=0.02,
-            queue_size=7, reliable=True)
-        assert inputs.implementation == 'message_filters'
-        assert inputs.unpaired_messages() is None
-        assert fake.calls[:4] == [('Subscriber', topic, ReliabilityPolicy.RELIABLE, 7)
-                                  for topic, _ in stereo_inputs.INPUTS]
-        expected = (('ApproximateTimeSynchronizer', 4, 7, 0.02) if approximate
-                    else ('TimeSynchronizer', 4, 7))
-        assert fake.calls[4] == expected
-        fake.callback('l', 'r', 'li', 'ri')
-        assert received == [('l', 'r', 'li', 'ri')]
-        assert len(list(node.subscriptions)) == 4
-        inputs.destroy()
-        assert not list(node.subscriptions)
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
+    guarded = guard.wrap('probe', callback, lambda error: f'fallback after {error}')
+    assert guarded(4) == 8
+    assert guard.total == 0 and guard.last_error == ''
+    assert [guarded(-1), guarded(-2), guarded(0)] == [
+        'fallback after negative -1', 'fallback after negative -2', 'fallback after zero']
+    assert guard.total == 3
+    assert guard.by_kind() == {'probe: ValueError': 2, 'probe: ZeroDivisionError': 1}
+    assert guard.last_error == 'probe: ZeroDivisionError: zero'
+    assert len(logger.lines) == 2  # one traceback per kind
+    assert 'Traceback' in logger.lines[0] and 'negative -1' in logger.lines[0]
+    assert 'ZeroDivisionError: zero' in logger.lines[1]
+    assert guard.wrap('quiet', callback)(-3) is None  # the default fallback

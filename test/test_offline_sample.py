@@ -28,7 +28,7 @@ def test_sample_bag_holds_the_pair_calibration_and_ground_truth(tmp_path):
     assert -right_p[0, 3] / right_p[0, 0] == pytest.approx(0.193001)
     gt = np.load(data / "motorcycle_disp.npz")["arr_0"]
     disparity = messages["/stereo/gt/disparity"]
-    restored = published_disparity(disparity) + (left_p[0, 2] - right_p[0, 2])
+    restored = published_disparity(disparity, "/stereo/disparity") + (left_p[0, 2] - right_p[0, 2])
     known = np.isfinite(gt)
     np.testing.assert_allclose(restored[known], gt[known], atol=1e-4)
     assert np.all(np.isnan(restored[~known]))

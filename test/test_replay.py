@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from rclpy.serialization import deserialize_message
+from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 from std_msgs.msg import String
 from stereo_msgs.msg import DisparityImage
@@ -30,6 +30,7 @@ from wave_stereo_ros.pipeline.bagio import BagError, BagWriter, open_reader, rea
 from wave_stereo_ros.pipeline.image_codec import image_message
 from wave_stereo_ros.pipeline.outputs import header
 from wave_stereo_ros.pipeline.typestore import deserialize
+from wave_stereo_ros.ros.fuzz_inputs import FuzzInputs
 
 REPO = Path(__file__).resolve().parents[1]
 START_NS = 1_700_000_000 * 10**9
@@ -183,11 +184,11 @@ def test_unpaired_and_inconsistent_inputs_are_counted_with_reasons(tmp_path):
     assert (summary.paired, summary.processed) == (4, 3)
     assert summary.unpaired["/stereo/left/image_rect"] == 1
     assert sum(summary.unpaired.values()) == 1
-    (reason, count), = summary.skipped.items()
-    assert count == 1 and f"camera_info says {WIDTH + 2}x{HEIGHT}" in reason
+    assert summary.skipped == {"image_size": 1}
+    assert f"camera_info says {WIDTH + 2}x{HEIGHT}" in summary.examples["image_size"]
     report = summary.report(tmp_path / "out")
     assert "unpaired messages: /stereo/left/image_rect 1" in report
-    assert "skipped 1: image is" in report
+    assert "skipped 1 (image_size), e.g. image is" in report
 
 
 def test_approximate_pairing_with_slop(tmp_path):
@@ -232,20 +233,46 @@ def test_interrupt_mid_run_leaves_a_closed_readable_bag(tmp_path):
         deserialize_message(raw, DisparityImage)
 
 
-def test_a_corrupt_message_mid_run_stops_with_a_valid_bag_and_says_so(tmp_path, capsys,
-                                                                     monkeypatch):
+def test_a_corrupt_message_mid_run_is_counted_and_the_replay_goes_on(tmp_path, capsys,
+                                                                    monkeypatch):
     def garbage(bag):
-        stamp = START_NS + 99 * PERIOD_NS
+        stamp = START_NS + PERIOD_NS // 2  # between the first and second pair
         bag.write_raw("/stereo/left/image_rect", stamp, b"\x00\x01\x00\x00\x07")
 
     input_bag = write_input_bag(tmp_path / "in", 3, storage_extra=garbage)
     monkeypatch.setattr(replay_bag, "build_engine", lambda args: ErrorPatternEngine())
-    assert replay_bag.main([str(input_bag), str(tmp_path / "out")]) == 1
+    assert replay_bag.main([str(input_bag), str(tmp_path / "out")]) == 0
     out = capsys.readouterr().out
-    assert "stopped by an error: message on /stereo/left/image_rect does not decode" in out
-    assert "3 pairs written" in out and "(bag closed and valid)" in out
+    assert "processed 3, skipped 0; messages rejected 1" in out
+    assert "rejected 1 (message), e.g. message on /stereo/left/image_rect does not decode" in out
     messages, _ = read_bag(tmp_path / "out")
     assert len(messages["/stereo/disparity"]) == 3
+
+
+def test_a_bag_of_hostile_messages_is_replayed_to_the_end_with_every_valid_pair(tmp_path):
+    """The fuzz stream the node is tested with, recorded: rejected and skipped, never fatal."""
+    fuzz = FuzzInputs(seed=5, height=HEIGHT, width=WIDTH, clock_ns=lambda: START_NS)
+    topics = list(INPUTS)[:4]
+    valid, log_time = [], START_NS
+    with BagWriter(tmp_path / "in", "mcap") as bag:
+        for topic in topics:
+            bag.add_topic(topic, "sensor_msgs/msg/" + INPUTS[topic].__name__)
+        for _ in range(120):
+            item = fuzz.item()
+            log_time += PERIOD_NS
+            for index, msg in item.messages:
+                bag.write_raw(topics[index], log_time, serialize_message(msg))
+            if item.answered:
+                valid.append((item.stamp.sec, item.stamp.nanosec))
+    summary = replay(tmp_path / "in", tmp_path / "out", ErrorPatternEngine(), ReplayOptions())
+    assert summary.error is None and not summary.interrupted
+    assert summary.processed == len(valid) == 30
+    assert set(summary.rejected) == {"stamp"}
+    assert {"encoding", "image_layout", "image_size", "calibration"} <= set(summary.skipped)
+    messages, _ = read_bag(tmp_path / "out")
+    written = [deserialize(raw, "stereo_msgs/msg/DisparityImage").header.stamp
+               for _, raw in messages["/stereo/disparity"]]
+    assert [(stamp.sec, stamp.nanosec) for stamp in written] == valid
 
 
 CHILD = """

@@ -5,7 +5,8 @@ from types import SimpleNamespace
 
 import pytest
 
-from wave_stereo_ros.pipeline.sync import StampSynchronizer, stamp_nanoseconds
+from wave_stereo_ros.pipeline.errors import InputError
+from wave_stereo_ros.pipeline.sync import StampGate, StampSynchronizer, stamp_nanoseconds
 
 MS = 1_000_000
 
@@ -184,3 +185,62 @@ def test_bad_input_index_is_refused():
     sync = StampSynchronizer(2, Recorder())
     with pytest.raises(IndexError, match='input index 2'):
         sync.add(2, message('x', 0))
+
+
+# The stamp gate in front of both synchronisers ---------------------------------------------
+
+SEC = 1_000_000_000
+NOW = 1_700_000_000 * SEC
+
+
+def stamped(sec, nanosec):
+    return SimpleNamespace(header=SimpleNamespace(stamp=SimpleNamespace(sec=sec, nanosec=nanosec)))
+
+
+@pytest.mark.parametrize('sec, nanosec, text', [
+    (-1, 0, 'header.stamp.sec is -1; ROS stamps cannot be negative'),
+    (5, 1_000_000_000, 'header.stamp.nanosec is 1000000000, not below 1e9'),
+])
+def test_gate_refuses_stamps_ros_time_cannot_hold(sec, nanosec, text):
+    gate = StampGate(1.0)
+    with pytest.raises(InputError, match=text) as refused:
+        gate.admit(stamped(sec, nanosec), 'left/image_rect', NOW)
+    assert refused.value.kind == 'stamp'
+    assert str(refused.value).startswith('left/image_rect: ')
+
+
+def test_gate_refuses_stamps_beyond_the_tolerance_ahead_of_now_and_admits_the_rest():
+    gate = StampGate(1.0)
+    ahead = NOW + 15 * SEC
+    with pytest.raises(InputError, match=r'stamp is 15\.000 s ahead .* 1 s tolerated'):
+        gate.admit(stamped(ahead // SEC, 0), 'right/camera_info', NOW)
+    assert gate.admit(stamped(NOW // SEC + 1, 0), 'x', NOW) == NOW + SEC  # at the limit
+    assert gate.admit(stamped(3, 7), 'x', NOW) == 3 * SEC + 7  # the past is always fine
+    assert gate.admit(stamped(ahead // SEC, 0), 'x', 0) == ahead  # no clock yet: validity only
+    with pytest.raises(ValueError, match='future_tolerance_s must be > 0'):
+        StampGate(0.0)
+
+
+def test_gate_asks_for_a_reset_once_when_the_clock_goes_back_behind_what_it_admitted():
+    gate = StampGate(1.0)
+    gate.admit(stamped(NOW // SEC, 0), 'x', NOW)
+    assert not gate.must_reset(NOW)
+    assert not gate.must_reset(NOW - SEC)  # exactly the tolerance behind: still fine
+    assert gate.must_reset(NOW - 60 * SEC)  # a bag looped, a simulation restarted
+    assert not gate.must_reset(NOW - 60 * SEC)  # it forgot what it had admitted
+    gate.admit(stamped(NOW // SEC, 0), 'x', 0)  # admitted before /clock arrived
+    assert gate.must_reset(NOW - 10 * SEC)
+    assert not gate.must_reset(0)
+
+
+def test_reset_empties_the_queues_and_counts_them_as_discarded():
+    out = Recorder()
+    sync = StampSynchronizer(2, out, queue_size=5)
+    for i in range(3):
+        sync.add(0, message(f'a{i}', i * MS))
+    sync.add(1, message('b9', 9 * MS))
+    assert sync.reset() == 4
+    assert sync.pending() == (0, 0) and sync.discarded == (3, 1)
+    sync.add(0, message('a0', 0))
+    sync.add(1, message('b0', 0))
+    assert out.sets == [('a0', 'b0')]

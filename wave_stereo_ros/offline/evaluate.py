@@ -49,23 +49,26 @@ class EvaluationError(ValueError):
     """Evaluation cannot proceed; the message says what is missing and how to supply it."""
 
 
-def float_image(image) -> np.ndarray:
+def float_image(image, topic: str) -> np.ndarray:
     """Decode a 32FC1 sensor_msgs/Image (honouring step and byte order) as H×W float32."""
     if image.encoding != "32FC1":
-        raise EvaluationError(f"expected a 32FC1 image, got {image.encoding!r}.")
+        raise EvaluationError(
+            f"{topic} holds {image.encoding!r} images, but disparity is read from 32FC1 images "
+            "(raw disparity in px, 0 or NaN = unknown) or stereo_msgs/DisparityImage; convert "
+            "the ground truth (dataset_to_bag writes 32FC1) or pass --gt-dir with --format.")
     height, width, step = int(image.height), int(image.width), int(image.step)
     data = np.frombuffer(image.data, dtype=np.uint8)
     if step < 4 * width or data.size != step * height:
-        raise EvaluationError(f"32FC1 image of {width}x{height} has step {step} and "
+        raise EvaluationError(f"{topic}: 32FC1 image of {width}x{height} has step {step} and "
                               f"{data.size} bytes; it is malformed.")
     rows = data.reshape(height, step)[:, :4 * width]
     dtype = np.dtype(">f4" if image.is_bigendian else "<f4")
     return rows.copy().view(dtype).reshape(height, width).astype(np.float32)
 
 
-def published_disparity(message) -> np.ndarray:
+def published_disparity(message, topic: str) -> np.ndarray:
     """Return a DisparityImage's d' with NaN wherever the message marks it invalid."""
-    disparity = float_image(message.image)
+    disparity = float_image(message.image, topic)
     with np.errstate(invalid="ignore"):
         valid = (disparity >= message.min_disparity) & (disparity <= message.max_disparity)
     return np.where(valid, disparity, np.float32(np.nan))
@@ -135,10 +138,10 @@ class _Evaluator:
             message = deserialize(raw, msgtype, topic)
             stamp = stamp_nanoseconds(message)
             if topic == options.disparity_topic:
-                self._part(stamp, "prediction", published_disparity(message), log_time)
+                self._part(stamp, "prediction", published_disparity(message, topic), log_time)
             elif topic == options.gt_topic:
-                gt = (published_disparity(message) if msgtype == DISPARITY_IMAGE
-                      else float_image(message))
+                gt = (published_disparity(message, topic) if msgtype == DISPARITY_IMAGE
+                      else float_image(message, topic))
                 self._part(stamp, "gt", gt, log_time)
                 self._part(stamp, "gt_shifted", msgtype == DISPARITY_IMAGE, log_time)
             elif topic == options.nonocc_topic:
@@ -215,6 +218,13 @@ class _Evaluator:
             prediction = np.full(gt.shape, np.nan, np.float32)
         else:
             prediction = parts["prediction"] + np.float32(cx_offset)
+        for what, array in (("ground truth", gt), ("non-occlusion mask", nonocc)):
+            if array is not None and array.shape != prediction.shape:
+                raise EvaluationError(
+                    f"frame {scene or stamp}: the prediction is "
+                    f"{prediction.shape[1]}x{prediction.shape[0]} but its {what} is "
+                    f"{array.shape[1]}x{array.shape[0]}; score results against ground truth "
+                    "of the images they were computed from (the same dataset and size).")
         region = self._region(gt.shape)
         counts = error_counts(prediction, gt, region)
         noc = None if nonocc is None else error_counts(

@@ -5,8 +5,11 @@ inputs are read in log-time order and paired by the node's synchroniser
 (:mod:`wave_stereo_ros.pipeline.sync`, exact or approximate), each set is decoded, inferred and
 turned into the node's messages by :mod:`wave_stereo_ros.pipeline.outputs`, and the CDR is
 written with the input's header and the input's log time. Input topics (all of them, ground
-truth included) are copied unless ``--no-copy-inputs``. Unpaired messages and skipped pairs are
-counted with their reasons. The output bag is closed on success, error and Ctrl-C alike.
+truth included) are copied unless ``--no-copy-inputs``. Bad input never stops a replay: a
+message that does not decode, or whose stamp the node would refuse (invalid, or further ahead
+of the bag's log time than ``--future-stamp-tolerance``), is rejected; a set the node would
+skip is skipped; both are counted by kind with an example reason, as are unpaired messages.
+The output bag is closed on success, error and Ctrl-C alike.
 """
 
 import argparse
@@ -32,9 +35,9 @@ from ..pipeline.bagio import (
     read_messages,
     topic_connections,
 )
-from ..pipeline.errors import InputError
+from ..pipeline.errors import INFERENCE, MESSAGE, InputError
 from ..pipeline.stereo_set import OutputSettings, decode_stereo_set, emit_frame_outputs
-from ..pipeline.sync import StampSynchronizer, stamp_nanoseconds
+from ..pipeline.sync import DEFAULT_FUTURE_TOLERANCE_S, StampGate, StampSynchronizer
 
 IMAGE = "sensor_msgs/msg/Image"
 CAMERA_INFO = "sensor_msgs/msg/CameraInfo"
@@ -53,6 +56,7 @@ class ReplayOptions:
     approximate: bool = False
     slop: float = 0.01
     queue_size: int = 10
+    future_stamp_tolerance: float = DEFAULT_FUTURE_TOLERANCE_S
     copy_inputs: bool = True
     storage: str = DEFAULT_STORAGE
     max_disparity: float = 192.0
@@ -84,6 +88,11 @@ class ReplaySummary:
     paired: int = 0
     processed: int = 0
     skipped: Counter = field(default_factory=Counter)
+    """Skipped pairs per kind of reason (wave_stereo_ros.pipeline.errors)."""
+    rejected: Counter = field(default_factory=Counter)
+    """Input messages refused before pairing, per kind of reason."""
+    examples: Dict[str, str] = field(default_factory=dict)
+    """The first reason seen of each kind."""
     unpaired: Dict[str, int] = field(default_factory=dict)
     latencies_ms: List[float] = field(default_factory=list)
     engine_ms: List[float] = field(default_factory=list)
@@ -116,9 +125,11 @@ class ReplaySummary:
         lines.append(f"messages read: {reads}")
         pairs_read = min(self.messages_read.values(), default=0)
         lines.append(f"pairs: read {pairs_read}, paired {self.paired}, processed "
-                     f"{self.processed}, skipped {sum(self.skipped.values())}")
-        for reason, count in self.skipped.most_common():
-            lines.append(f"  skipped {count}: {reason}")
+                     f"{self.processed}, skipped {sum(self.skipped.values())}; messages "
+                     f"rejected {sum(self.rejected.values())}")
+        for what, counts in (("skipped", self.skipped), ("rejected", self.rejected)):
+            for kind, count in counts.most_common():
+                lines.append(f"  {what} {count} ({kind}), e.g. {self.examples[kind]}")
         unpaired = {topic: count for topic, count in self.unpaired.items() if count}
         if unpaired:
             lines.append("unpaired messages: " + ", ".join(
@@ -130,6 +141,11 @@ class ReplaySummary:
             lines.append(f"latency per pair: p50 {p50:.1f} ms, p90 {p90:.1f} ms, "
                          f"p99 {p99:.1f} ms, max {max(self.latencies_ms):.1f} ms")
         return "\n".join(lines)
+
+    def count(self, counts: Counter, kind: str, reason: str) -> None:
+        """Count one skipped pair or rejected message (`counts`) under its kind."""
+        counts[kind] += 1
+        self.examples.setdefault(kind, reason)
 
 
 class _BagWriterThread:
@@ -197,6 +213,7 @@ class _Replayer:
         self.sync = StampSynchronizer(
             4, lambda *messages: self.ready.append(messages), options.queue_size,
             options.slop if options.approximate else None)
+        self.gate = StampGate(options.future_stamp_tolerance)
         self.output_settings = OutputSettings(
             max_disparity=options.max_disparity,
             confidence_threshold=options.confidence_threshold,
@@ -204,9 +221,20 @@ class _Replayer:
             min_depth=options.min_depth, max_depth=options.max_depth,
             decimation=options.decimation, color=options.color, confidence=options.confidence)
 
-    def add(self, index: int, message, log_time: int) -> None:
-        """Feed one input message; process every set it completes."""
-        self.sync.add(index, (message, log_time), stamp_nanoseconds(message))
+    def add(self, index: int, topic: str, message, log_time: int) -> None:
+        """Feed one input message; process every set it completes.
+
+        The bag's log time is "now" for the stamp gate, as the bag's clock is for a node
+        under use_sim_time.
+        """
+        if self.gate.must_reset(log_time):
+            self.sync.reset()
+        try:
+            stamp = self.gate.admit(message, topic, log_time)
+        except InputError as error:
+            self.summary.count(self.summary.rejected, error.kind, str(error))
+            return
+        self.sync.add(index, (message, log_time), stamp)
         while self.ready:
             items = self.ready.pop(0)
             self.summary.paired += 1
@@ -219,13 +247,14 @@ class _Replayer:
         try:
             left, right, camera = decode_stereo_set(*messages)
         except InputError as error:
-            summary.skipped[str(error)] += 1
+            summary.count(summary.skipped, error.kind, str(error))
             return
         decoded = time.perf_counter()
         try:
             result = self.engine.infer(left, right, color_order="rgb")
         except Exception as error:  # as in the node, an engine failure skips the pair only
-            summary.skipped[f"inference failed ({type(error).__name__}): {error}"] += 1
+            summary.count(summary.skipped, INFERENCE,
+                          f"inference failed ({type(error).__name__}): {error}")
             return
         summary.engine_ms.append((time.perf_counter() - decoded) * 1e3)
         self.writer.submit(lambda bag: self.write_outputs(
@@ -260,8 +289,12 @@ def _stream(reader, connections, index_of, copied, replayer, writer, summary, op
         index = index_of.get(connection.id)
         if index is not None:
             summary.messages_read[connection.topic] += 1
-            replayer.add(index, deserialize(raw, connection.msgtype, connection.topic),
-                         log_time)
+            try:
+                message = deserialize(raw, connection.msgtype, connection.topic)
+            except BagError as error:
+                summary.count(summary.rejected, MESSAGE, str(error))
+                continue
+            replayer.add(index, connection.topic, message, log_time)
             progress.set_postfix(pairs=summary.processed, refresh=False)
 
 
@@ -271,9 +304,9 @@ def replay(input_bag, output_bag, engine, options: Optional[ReplayOptions] = Non
 
     ``engine`` is anything with ``infer(left, right, color_order) -> StereoResult`` (the real
     StereoEngine or a test stub). Missing topics, wrong types and corrupt bags raise BagError
-    before anything is written; a corrupt message, a write failure or Ctrl-C mid-run ends
-    the run with the bag closed and the summary saying so (``error``/``interrupted``), so
-    ``summary.processed`` pairs are safely in the output.
+    before anything is written; bad messages are counted and passed over; a write failure, an
+    unreadable bag or Ctrl-C mid-run ends the run with the bag closed and the summary saying
+    so (``error``/``interrupted``), so ``summary.processed`` pairs are safely in the output.
     """
     options = options or ReplayOptions()
     summary = ReplaySummary()
@@ -345,6 +378,9 @@ def build_parser() -> argparse.ArgumentParser:
     sync.add_argument("--slop", type=float, default=defaults.slop, help="seconds")
     sync.add_argument("--queue-size", type=int, default=defaults.queue_size,
                       help="messages kept per input while waiting for partners")
+    sync.add_argument("--future-stamp-tolerance", type=float,
+                      default=defaults.future_stamp_tolerance,
+                      help="seconds; inputs stamped further ahead of their log time are rejected")
     out = parser.add_argument_group("output")
     out.add_argument("--no-copy-inputs", dest="copy_inputs", action="store_false",
                      help="do not copy the input bag's topics into the output")
@@ -371,11 +407,15 @@ def options_from_args(args) -> ReplayOptions:
                          f"({args.max_depth})")
     if args.decimation < 1 or args.queue_size < 1:
         raise ValueError("--decimation and --queue-size must be at least 1")
+    if not args.future_stamp_tolerance > 0:
+        raise ValueError(f"--future-stamp-tolerance must be > 0 seconds, got "
+                         f"{args.future_stamp_tolerance}")
     return ReplayOptions(
         left_topic=args.left_topic, right_topic=args.right_topic,
         left_info_topic=args.left_info_topic, right_info_topic=args.right_info_topic,
         namespace=args.namespace, approximate=args.approximate, slop=args.slop,
-        queue_size=args.queue_size, copy_inputs=args.copy_inputs, storage=args.storage,
+        queue_size=args.queue_size, future_stamp_tolerance=args.future_stamp_tolerance,
+        copy_inputs=args.copy_inputs, storage=args.storage,
         max_disparity=float(args.max_disparity),
         confidence_threshold=args.confidence_threshold, point_cloud=args.point_cloud,
         point_cloud_color=args.point_cloud_color, min_depth=args.min_depth,

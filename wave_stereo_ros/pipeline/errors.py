@@ -1,9 +1,32 @@
-"""The one exception type for bad sensor input."""
+"""The one exception type for bad sensor input, and the kinds of reason a frame is skipped for."""
+
+ENCODING = 'encoding'
+"""An image encoding the pipeline cannot read, or left and right in different ones."""
+IMAGE_LAYOUT = 'image_layout'
+"""An image whose size, step and data length do not describe each other."""
+IMAGE_SIZE = 'image_size'
+"""Left and right, or image and camera_info, of different sizes."""
+CALIBRATION = 'calibration'
+"""Missing, non-finite or inconsistent camera_info."""
+STAMP = 'stamp'
+"""A header stamp that is invalid, or too far ahead of the clock to be paired."""
+MESSAGE = 'message'
+"""A recorded message that does not decode as its type."""
+INFERENCE = 'inference'
+"""Not an input problem: the engine failed on a frame (CUDA out of memory, for example)."""
+OUTPUT = 'output'
+"""Not an input problem: the engine's result or the output messages could not be built."""
 
 
 class InputError(ValueError):
     """A message the pipeline cannot use; the text names the problem and the fix.
 
     The node logs it and skips the frame, replay counts it as a skipped pair: bad input
-    must never take either of them down.
+    must never take either of them down. ``kind`` (one of the constants above) groups
+    reasons whose texts differ only in sizes or values, so logs are throttled and
+    diagnostics counted per kind rather than per text.
     """
+
+    def __init__(self, message: str, kind: str):
+        super().__init__(message)
+        self.kind = kind

@@ -7,7 +7,7 @@ is_bigendian, data), so one decoder serves the node and the offline tools.
 import cv2
 import numpy as np
 
-from .errors import InputError
+from .errors import ENCODING, IMAGE_LAYOUT, InputError
 from .typestore import message_class
 
 # encoding -> (channels, bytes per channel, OpenCV conversion to RGB or None when already RGB)
@@ -41,21 +41,22 @@ def decode_image(msg, name: str = 'image') -> np.ndarray:
     if encoding not in _LAYOUTS:
         raise InputError(
             f'{name}: unsupported encoding {encoding!r}; publish one of '
-            f'{", ".join(SUPPORTED_ENCODINGS)} (e.g. debayer with image_proc first)')
+            f'{", ".join(SUPPORTED_ENCODINGS)} (e.g. debayer with image_proc first)', ENCODING)
     channels, depth, to_rgb = _LAYOUTS[encoding]
     height, width, step = int(msg.height), int(msg.width), int(msg.step)
     if height <= 0 or width <= 0:
-        raise InputError(f'{name}: empty image ({width}x{height})')
+        raise InputError(f'{name}: empty image ({width}x{height})', IMAGE_LAYOUT)
     row_bytes = width * channels * depth
     if step < row_bytes:
         raise InputError(
             f'{name}: step {step} is shorter than one row of {width} {encoding} pixels '
-            f'({row_bytes} bytes); fix the publisher\'s step field')
+            f'({row_bytes} bytes); fix the publisher\'s step field', IMAGE_LAYOUT)
     data = np.frombuffer(msg.data, dtype=np.uint8)
     if data.size != step * height:
         raise InputError(
             f'{name}: data holds {data.size} bytes but step × height = {step} × {height} = '
-            f'{step * height}; the message is truncated or its step/height are wrong')
+            f'{step * height}; the message is truncated or its step/height are wrong',
+            IMAGE_LAYOUT)
     rows = data.reshape(height, step)[:, :row_bytes]
     if depth == 2:
         dtype = np.dtype('>u2' if msg.is_bigendian else '<u2')

@@ -8,7 +8,7 @@ import numpy as np
 
 from . import outputs
 from .camera_model import StereoCamera
-from .errors import InputError
+from .errors import ENCODING, IMAGE_SIZE, InputError
 from .image_codec import decode_image
 
 
@@ -17,13 +17,13 @@ def decode_stereo_set(left_image, right_image, left_info, right_info):
     if left_image.encoding != right_image.encoding:
         raise InputError(
             f'left image is {left_image.encoding!r} but right is {right_image.encoding!r}; '
-            'publish both rectified images in the same encoding')
+            'publish both rectified images in the same encoding', ENCODING)
     left = decode_image(left_image, 'left')
     right = decode_image(right_image, 'right')
     if left.shape != right.shape:
         raise InputError(
             f'left image is {left.shape[1]}x{left.shape[0]} but right is '
-            f'{right.shape[1]}x{right.shape[0]}; rectify both to the same size')
+            f'{right.shape[1]}x{right.shape[0]}; rectify both to the same size', IMAGE_SIZE)
     camera = StereoCamera.from_camera_infos(left_info, right_info)
     camera.check_image_size(left.shape[1], left.shape[0])
     return left, right, camera

@@ -16,18 +16,89 @@ Messages used in a set leave their queues; older ones stay until they are pushed
 message_filters, this class reports what it lost: `discarded` counts, per input, messages that
 left a queue without being paired, and `pending()` counts what still waits, so that at the end
 of a stream `unpaired()` = discarded + pending is every message that never reached a set.
+
+Eviction policy, and why a stamp gate stands in front. Evicting the smallest stamp (as
+message_filters does, and so this class too) lets a burst of unpaired messages stamped in
+the future fill a queue; from then on every present-time arrival is the smallest and is
+evicted at once, so nothing pairs until the clock passes the burst. Both synchronisers are
+therefore fed through a :class:`StampGate`, which refuses stamps that are invalid (negative
+`sec`, `nanosec` ≥ 1e9) or more than a tolerance ahead of the clock ("now" is the node's ROS
+clock, which is the bag's clock under `use_sim_time`, or a bag's log time offline), and which
+tells its owner to reset the synchroniser when messages already queued have become that far
+ahead because the clock went back (a looping bag, a restarted simulation). A stall then lasts
+at most the tolerance.
 """
 
 import threading
 from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
+from .errors import STAMP, InputError
+
 NANOSECONDS_PER_SECOND = 1_000_000_000
+DEFAULT_FUTURE_TOLERANCE_S = 1.0
+"""How far ahead of the clock a stamp may be, by default, in the node and in replay_bag."""
 
 
 def stamp_nanoseconds(msg: Any) -> int:
     """Return `msg.header.stamp` as integer nanoseconds (rclpy and rosbags messages alike)."""
     stamp = msg.header.stamp
     return int(stamp.sec) * NANOSECONDS_PER_SECOND + int(stamp.nanosec)
+
+
+def checked_stamp_nanoseconds(msg: Any, name: str) -> int:
+    """Return the stamp in nanoseconds, refusing what ROS time cannot represent.
+
+    rclpy.time.Time rejects a negative `sec` with ValueError (inside message_filters, while
+    it holds its lock), and `nanosec` ≥ 1e9 is not a normalised stamp. `name` labels the input.
+    """
+    stamp = msg.header.stamp
+    if int(stamp.sec) < 0:
+        raise InputError(f'{name}: header.stamp.sec is {stamp.sec}; ROS stamps cannot be '
+                         'negative (fix the driver\'s clock or stamping)', STAMP)
+    if int(stamp.nanosec) >= NANOSECONDS_PER_SECOND:
+        raise InputError(f'{name}: header.stamp.nanosec is {stamp.nanosec}, not below 1e9; '
+                         'carry whole seconds into sec', STAMP)
+    return stamp_nanoseconds(msg)
+
+
+class StampGate:
+    """Admit messages to a synchroniser only when their stamps cannot stall it.
+
+    A stamp more than `future_tolerance_s` ahead of "now" is refused. When the clock reads
+    zero (`use_sim_time` before the first /clock message) there is no "now" yet and stamps are
+    only checked for validity; `must_reset` then catches anything queued meanwhile.
+    """
+
+    def __init__(self, future_tolerance_s: float):
+        """Refuse stamps more than `future_tolerance_s` (> 0) seconds ahead of the clock."""
+        if not future_tolerance_s > 0:
+            raise ValueError(f'future_tolerance_s must be > 0, got {future_tolerance_s}')
+        self._tolerance_ns = int(round(future_tolerance_s * NANOSECONDS_PER_SECOND))
+        self._newest_admitted: Optional[int] = None
+
+    def admit(self, msg: Any, name: str, now_ns: int) -> int:
+        """Return the message's stamp (ns) if it may be queued; raise InputError otherwise."""
+        stamp = checked_stamp_nanoseconds(msg, name)
+        if now_ns > 0 and stamp > now_ns + self._tolerance_ns:
+            raise InputError(
+                f'{name}: stamp is {(stamp - now_ns) / NANOSECONDS_PER_SECOND:.3f} s ahead of '
+                f'this node\'s clock, more than the {self._tolerance_ns / 1e9:g} s tolerated '
+                '(future_stamp_tolerance); synchronise the camera\'s clock with this '
+                'machine (chrony/PTP), or under use_sim_time publish /clock', STAMP)
+        if self._newest_admitted is None or stamp > self._newest_admitted:
+            self._newest_admitted = stamp
+        return stamp
+
+    def must_reset(self, now_ns: int) -> bool:
+        """Tell whether something admitted earlier is now too far ahead (the clock went back).
+
+        The caller then resets its synchroniser; the gate forgets what it admitted.
+        """
+        if (now_ns > 0 and self._newest_admitted is not None
+                and self._newest_admitted > now_ns + self._tolerance_ns):
+            self._newest_admitted = None
+            return True
+        return False
 
 
 class StampSynchronizer:
@@ -86,6 +157,16 @@ class StampSynchronizer:
         """Per input, every message not (yet) in a set: discarded plus pending."""
         with self._lock:
             return tuple(d + len(q) for d, q in zip(self._discarded, self._queues))
+
+    def reset(self) -> int:
+        """Empty every queue, counting the messages as discarded; return how many there were."""
+        with self._lock:
+            cleared = 0
+            for index, queue in enumerate(self._queues):
+                self._discarded[index] += len(queue)
+                cleared += len(queue)
+                queue.clear()
+            return cleared
 
     def add(self, index: int, msg: Any, stamp_ns: Optional[int] = None) -> None:
         """Queue `msg` on input `index` and emit a set if it completes one.

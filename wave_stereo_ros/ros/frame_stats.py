@@ -2,14 +2,14 @@
 
 import threading
 import time
-from collections import deque
+from collections import Counter, deque
 from typing import Dict, Optional
 
 import numpy as np
 
 
 class FrameStats:
-    """Output rate, latency percentiles, skips and the last error over a recent window."""
+    """Output rate, latency percentiles, skips and rejections by kind, and the last error."""
 
     def __init__(self, window: int = 100, clock=time.monotonic):
         """Keep the last `window` frames; `clock` returns seconds (injectable for tests)."""
@@ -19,6 +19,8 @@ class FrameStats:
         self._lock = threading.Lock()
         self.processed = 0
         self.skipped = 0
+        self.rejected = 0
+        self._by_kind: Counter = Counter()
         self.last_error = ''
         self.last_error_at: Optional[float] = None
 
@@ -29,12 +31,27 @@ class FrameStats:
             self._finished_at.append(self._clock())
             self._latency_ms.append(latency_ms)
 
-    def record_skip(self, reason: str) -> None:
-        """Count one frame that was skipped, remembering why."""
+    def record_skip(self, kind: str, reason: str) -> None:
+        """Count one stereo set that was skipped, remembering why."""
         with self._lock:
             self.skipped += 1
-            self.last_error = reason
-            self.last_error_at = self._clock()
+            self._note_problem(kind, reason)
+
+    def record_rejection(self, kind: str, reason: str) -> None:
+        """Count one input message refused before synchronisation, remembering why."""
+        with self._lock:
+            self.rejected += 1
+            self._note_problem(kind, reason)
+
+    def _note_problem(self, kind: str, reason: str) -> None:
+        self._by_kind[kind] += 1
+        self.last_error = reason
+        self.last_error_at = self._clock()
+
+    def problems_by_kind(self) -> Dict[str, int]:
+        """Skipped sets plus rejected messages, per kind of reason."""
+        with self._lock:
+            return dict(self._by_kind)
 
     def seconds_since_error(self) -> Optional[float]:
         """Age of the last error, or None if there never was one."""

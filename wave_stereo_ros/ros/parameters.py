@@ -8,6 +8,8 @@ from typing import Any, Dict, Mapping, Optional, Tuple
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 
+from wave_stereo_ros.pipeline.sync import DEFAULT_FUTURE_TOLERANCE_S
+
 
 @dataclass(frozen=True)
 class ParameterSpec:
@@ -51,6 +53,9 @@ PARAMETERS = (
                   (0.0001, 1.0)),
     ParameterSpec('queue_size', 10, 'Messages kept per input while waiting for partners.',
                   (1, 100)),
+    ParameterSpec('future_stamp_tolerance', DEFAULT_FUTURE_TOLERANCE_S,
+                  'Inputs stamped more than this many seconds ahead of the node\'s clock are '
+                  'rejected, so they cannot stall synchronisation.', (0.001, 86400.0)),
     ParameterSpec('reliable_qos', False,
                   'Subscribe reliably (needed for bag playback) instead of SensorData QoS.'),
     ParameterSpec('publish_point_cloud', True, 'Publish points2 while it has subscribers.'),
@@ -71,7 +76,8 @@ ENGINE_CONSTRUCTION = ('weights', 'device', 'precision')
 """Changing one of these builds a new engine."""
 ENGINE_SETTINGS = ('iterations', 'max_disparity', 'pgcp_every', 'upsample_mode')
 """These go to engine.configure() between frames."""
-INPUT_SETTINGS = ('approximate_sync', 'slop', 'queue_size', 'reliable_qos')
+INPUT_SETTINGS = ('approximate_sync', 'slop', 'queue_size', 'future_stamp_tolerance',
+                  'reliable_qos')
 """Changing one of these re-creates the subscriptions and the synchroniser."""
 
 

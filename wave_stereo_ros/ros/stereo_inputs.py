@@ -1,7 +1,11 @@
 """Subscriptions to the four rectified-stereo inputs, synchronised by header stamp.
 
-message_filters is used when the ROS install has it; otherwise our StampSynchronizer,
-which has the same semantics and also counts messages that never found partners.
+message_filters' synchronisers are used when the ROS install has them; otherwise our
+StampSynchronizer, which has the same semantics and also counts messages that never found
+partners. Either way every message first passes a StampGate (see wave_stereo_ros.pipeline.sync
+for the eviction policy): a stamp that is invalid or too far in the future is refused before
+it can crash or stall the synchroniser, and the synchroniser is rebuilt empty when the clock
+has gone back behind what it holds, or when it raised (message_filters would keep its lock).
 """
 
 from functools import partial
@@ -11,7 +15,10 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, Image
 
-from wave_stereo_ros.pipeline.sync import StampSynchronizer
+from wave_stereo_ros.pipeline.errors import InputError
+from wave_stereo_ros.pipeline.sync import StampGate, StampSynchronizer
+
+from .callback_guard import CallbackGuard
 
 try:
     import message_filters
@@ -41,42 +48,99 @@ def input_qos(reliable: bool, depth: int) -> QoSProfile:
     return qos
 
 
+class _MessageFiltersSync:
+    """message_filters' synchroniser, fed from our own subscriptions through SimpleFilters."""
+
+    implementation = 'message_filters'
+
+    def __init__(self, on_set, queue_size: int, slop: Optional[float]):
+        self._inputs = [message_filters.SimpleFilter() for _ in INPUTS]
+        if slop is None:
+            sync = message_filters.TimeSynchronizer(self._inputs, queue_size)
+        else:
+            sync = message_filters.ApproximateTimeSynchronizer(self._inputs, queue_size, slop)
+        sync.registerCallback(on_set)
+
+    def add(self, index: int, msg, stamp_ns: int) -> None:
+        self._inputs[index].signalMessage(msg)
+
+    def unpaired(self) -> Optional[int]:
+        return None  # message_filters does not tell
+
+
+class _OwnSync:
+    """The fallback: wave_stereo_ros.pipeline.sync.StampSynchronizer."""
+
+    implementation = 'wave_stereo_ros.pipeline.sync'
+
+    def __init__(self, on_set, queue_size: int, slop: Optional[float]):
+        self._sync = StampSynchronizer(len(INPUTS), on_set, queue_size, slop)
+
+    def add(self, index: int, msg, stamp_ns: int) -> None:
+        self._sync.add(index, msg, stamp_ns)
+
+    def unpaired(self) -> Optional[int]:
+        return sum(self._sync.unpaired())
+
+
 class StereoInputs:
     """Call `on_set(left_image, right_image, left_info, right_info)` per synchronised set.
 
-    The callback runs under the synchroniser's lock, so it must only hand the set on.
+    `on_set` runs under the synchroniser's lock, so it must only hand the set on, and must
+    not raise. `on_reject(error)` gets the InputError of every message the gate refuses.
+    Subscription callbacks run through `guard`.
     """
 
-    def __init__(self, node: Node, on_set: Callable[..., None], *, approximate: bool,
-                 slop: float, queue_size: int, reliable: bool):
+    def __init__(self, node: Node, on_set: Callable[..., None],
+                 on_reject: Callable[[InputError], None], guard: CallbackGuard, *,
+                 approximate: bool, slop: float, queue_size: int, reliable: bool,
+                 future_tolerance: float):
         """Subscribe to the relative input topics of `node` with the chosen sync policy."""
         self._node = node
+        self._on_reject = on_reject
+        self._gate = StampGate(future_tolerance)
+        sync_class = _OwnSync if message_filters is None else _MessageFiltersSync
+        self._new_sync = partial(sync_class, on_set, queue_size, slop if approximate else None)
+        self._sync = self._new_sync()
+        self._unpaired_before_resets = 0
+        self.resets = 0
+        self.implementation = sync_class.implementation
         qos = input_qos(reliable, queue_size)
-        self._own_sync: Optional[StampSynchronizer] = None
-        if message_filters is not None:
-            filters = [message_filters.Subscriber(node, msg_type, topic, qos_profile=qos)
-                       for topic, msg_type in INPUTS]
-            if approximate:
-                sync = message_filters.ApproximateTimeSynchronizer(filters, queue_size, slop)
-            else:
-                sync = message_filters.TimeSynchronizer(filters, queue_size)
-            sync.registerCallback(on_set)
-            self._subscriptions = [f.sub for f in filters]
-            self.implementation = 'message_filters'
-        else:
-            self._own_sync = StampSynchronizer(len(INPUTS), on_set, queue_size,
-                                               slop if approximate else None)
-            self._subscriptions = [
-                node.create_subscription(msg_type, topic, partial(self._own_sync.add, index),
-                                         qos)
-                for index, (topic, msg_type) in enumerate(INPUTS)]
-            self.implementation = 'wave_stereo_ros.pipeline.sync'
+        self._subscriptions = [
+            node.create_subscription(
+                msg_type, topic,
+                guard.wrap(f'{topic} subscription', partial(self._receive, index, topic)), qos)
+            for index, (topic, msg_type) in enumerate(INPUTS)]
+
+    def _receive(self, index: int, topic: str, msg) -> None:
+        now_ns = self._node.get_clock().now().nanoseconds
+        if self._gate.must_reset(now_ns):
+            self._reset('the clock went back behind the stamps it held')
+        try:
+            stamp_ns = self._gate.admit(msg, topic, now_ns)
+        except InputError as error:
+            self._on_reject(error)
+            return
+        try:
+            self._sync.add(index, msg, stamp_ns)
+        except Exception:
+            self._reset('it raised an error')
+            raise
+
+    def _reset(self, why: str) -> None:
+        unpaired = self._sync.unpaired()
+        self._unpaired_before_resets += unpaired or 0
+        self._sync = self._new_sync()
+        self.resets += 1
+        self._node.get_logger().warning(
+            f'synchroniser rebuilt empty because {why}; '
+            f'{"its queued messages" if unpaired is None else f"{unpaired} queued messages"} '
+            'were dropped')
 
     def unpaired_messages(self) -> Optional[int]:
         """Messages that left the queues unpaired (None with message_filters, which hides it)."""
-        if self._own_sync is None:
-            return None
-        return sum(self._own_sync.discarded)
+        unpaired = self._sync.unpaired()
+        return None if unpaired is None else unpaired + self._unpaired_before_resets
 
     def destroy(self) -> None:
         """Drop the subscriptions, e.g. before re-creating them with other settings."""

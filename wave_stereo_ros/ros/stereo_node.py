@@ -5,9 +5,15 @@ a single worker thread decodes, runs the engine and publishes. A set that is sti
 when a newer one arrives is dropped and counted, so latency stays bounded at any input rate.
 Messages are built by wave_stereo_ros.pipeline (shared with the offline tools) and
 published as CDR bytes.
+
+Robustness: every callback the node owns (subscriptions, the synchroniser hand-off, the
+diagnostics timer, the parameter callback) runs through a CallbackGuard, so no message or
+bug ends the node; bad input is refused with a reason whose kind throttles the log and is
+counted on /diagnostics.
 """
 
 import argparse
+import signal
 import sys
 import threading
 import time
@@ -25,7 +31,7 @@ from stereo_msgs.msg import DisparityImage
 
 from wave_stereo_ros.msg import StereoInferenceInfo
 from wave_stereo_ros.pipeline import outputs
-from wave_stereo_ros.pipeline.errors import InputError
+from wave_stereo_ros.pipeline.errors import INFERENCE, OUTPUT, InputError
 from wave_stereo_ros.pipeline.stereo_set import (
     OutputSettings,
     decode_stereo_set,
@@ -33,6 +39,7 @@ from wave_stereo_ros.pipeline.stereo_set import (
 )
 from wave_stereo_ros.pipeline.typestore import serialize
 
+from .callback_guard import CallbackGuard
 from .frame_stats import FrameStats
 from .latest_slot import LatestSlot
 from .parameters import (
@@ -46,7 +53,7 @@ from .parameters import (
 from .stereo_inputs import INPUTS, StereoInputs
 
 ERROR_LOG_PERIOD_S = 5.0
-"""The same skip reason is logged at most once per period; diagnostics count every skip."""
+"""One kind of skip reason is logged at most once per period; diagnostics count every skip."""
 RECENT_ERROR_S = 10.0
 """Diagnostics report WARN while the last skipped frame is younger than this."""
 DIAGNOSTICS_PERIOD_S = 1.0
@@ -86,7 +93,10 @@ class StereoNode(Node):
         self._engine_lock = threading.Lock()
         self._slot = LatestSlot()
         self._stats = FrameStats()
+        self._guard = CallbackGuard(self.get_logger())
         self._last_logged: Dict[str, float] = {}
+        self._unlogged: Dict[str, int] = {}
+        self._log_lock = threading.Lock()  # the worker and the executor both report
 
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         self._disparity_pub = self.create_publisher(DisparityImage, 'disparity', reliable)
@@ -102,8 +112,12 @@ class StereoNode(Node):
                              'inference_info': self._info_pub}
 
         self._inputs = self._subscribe(settings)
-        self.add_on_set_parameters_callback(self._on_set_parameters)
-        self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
+        self.add_on_set_parameters_callback(self._guard.wrap(
+            'parameter callback', self._on_set_parameters,
+            lambda error: SetParametersResult(
+                successful=False, reason=f'internal error ({type(error).__name__}: {error})')))
+        self.create_timer(DIAGNOSTICS_PERIOD_S,
+                          self._guard.wrap('diagnostics timer', self._publish_diagnostics))
         self._worker = threading.Thread(target=self._work, name='stereo_inference', daemon=True)
         self._worker.start()
         self.get_logger().info(
@@ -125,9 +139,13 @@ class StereoNode(Node):
     # Inputs -----------------------------------------------------------------------------
 
     def _subscribe(self, settings: Dict[str, Any]) -> StereoInputs:
-        return StereoInputs(self, self._hand_off, approximate=settings['approximate_sync'],
-                            slop=settings['slop'], queue_size=settings['queue_size'],
-                            reliable=settings['reliable_qos'])
+        return StereoInputs(
+            self, self._guard.wrap('synchroniser hand-off', self._hand_off),
+            lambda error: self._report(error.kind, str(error), self._stats.record_rejection,
+                                       'rejecting message'),
+            self._guard, approximate=settings['approximate_sync'], slop=settings['slop'],
+            queue_size=settings['queue_size'], reliable=settings['reliable_qos'],
+            future_tolerance=settings['future_stamp_tolerance'])
 
     def _hand_off(self, left_image, right_image, left_info, right_info):
         """Pass the set to the worker; this runs under the synchroniser's lock."""
@@ -171,8 +189,10 @@ class StereoNode(Node):
             try:
                 self._process(*item)
             except Exception as error:  # whatever breaks one frame must not end the worker
-                self._skip(f'building or publishing outputs failed '
-                           f'({type(error).__name__}): {error}')
+                if not self.context.ok():
+                    return  # shutting down: publishers are gone, nothing to report
+                self._skip(OUTPUT, f'building or publishing outputs failed '
+                                   f'({type(error).__name__}): {error}')
 
     def _process(self, arrived, left_image, right_image, left_info, right_info):
         started = time.perf_counter()
@@ -181,18 +201,19 @@ class StereoNode(Node):
             left, right, camera = decode_stereo_set(left_image, right_image, left_info,
                                                     right_info)
         except InputError as error:
-            self._skip(str(error))
+            self._skip(error.kind, str(error))
             return
         decode_ms = (time.perf_counter() - started) * 1e3
         try:
             with self._engine_lock:
                 result = self._engine.infer(left, right, color_order='rgb')
         except Exception as error:  # engine failures (CUDA OOM too) skip the frame only
-            self._skip(f'inference failed ({type(error).__name__}): {error}')
+            self._skip(INFERENCE, f'inference failed ({type(error).__name__}): {error}')
             return
         if result.disparity.shape != left.shape[:2]:
-            self._skip(f'engine returned a {result.disparity.shape} disparity for a '
-                       f'{left.shape[:2]} image; its results must be at the input resolution')
+            self._skip(OUTPUT, f'engine returned a {result.disparity.shape} disparity for a '
+                               f'{left.shape[:2]} image; its results must be at the input '
+                               'resolution')
             return
 
         output_settings = OutputSettings(
@@ -212,15 +233,27 @@ class StereoNode(Node):
             started=started, decode_ms=decode_ms, dropped_frames=self._slot.dropped)
         self._stats.record_frame((time.monotonic() - arrived) * 1e3)
 
-    def _skip(self, reason: str) -> None:
-        """Count a skipped frame and log why, at most once per period for the same reason."""
-        self._stats.record_skip(reason)
+    def _skip(self, kind: str, reason: str) -> None:
+        """Count a skipped stereo set and log why (throttled per kind)."""
+        self._report(kind, reason, self._stats.record_skip, 'skipping frame')
+
+    def _report(self, kind: str, reason: str, record, action: str) -> None:
+        """Count one problem with `record(kind, reason)`; log it at most once per period per kind.
+
+        Reasons carry sizes and values, so a flood of bad input has nearly as many texts as
+        messages: the throttle goes by kind, and the log line says how many it held back.
+        """
+        record(kind, reason)
         now = time.monotonic()
-        self._last_logged = {text: at for text, at in self._last_logged.items()
-                             if now - at < ERROR_LOG_PERIOD_S}
-        if reason not in self._last_logged:
-            self._last_logged[reason] = now
-            self.get_logger().error(f'skipping frame: {reason}')
+        with self._log_lock:
+            if now - self._last_logged.get(kind, -ERROR_LOG_PERIOD_S) < ERROR_LOG_PERIOD_S:
+                self._unlogged[kind] = self._unlogged.get(kind, 0) + 1
+                return
+            self._last_logged[kind] = now
+            held_back = self._unlogged.pop(kind, 0)
+        suffix = (f' ({held_back} more of kind {kind!r} in the last {ERROR_LOG_PERIOD_S:g} s)'
+                  if held_back else '')
+        self.get_logger().error(f'{action}: {reason}{suffix}')
 
     # Diagnostics ------------------------------------------------------------------------
 
@@ -235,6 +268,12 @@ class StereoNode(Node):
             'processed_frames': str(stats.processed),
             'dropped_frames': str(self._slot.dropped),
             'skipped_frames': str(stats.skipped),
+            'rejected_messages': str(stats.rejected),
+            **{f'skipped.{kind}': str(count)
+               for kind, count in sorted(stats.problems_by_kind().items())},
+            'callback_errors': str(self._guard.total),
+            'last_callback_error': self._guard.last_error,
+            'synchronizer_resets': str(self._inputs.resets),
             'device': str(self._engine.device),
             'precision': str(self._engine.precision),
             'synchronizer': self._inputs.implementation,
@@ -286,6 +325,9 @@ def main(args=None):
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        # ros2 launch forwards a second SIGINT after the terminal's: it must not cut the
+        # clean-up short with a KeyboardInterrupt traceback.
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
         node.destroy_node()
         rclpy.try_shutdown()
 

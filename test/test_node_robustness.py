@@ -1,0 +1,264 @@
+"""stereo_node against hostile input streams, with both synchronisers, over real DDS.
+
+Stamps that ROS time cannot hold, bursts of unpaired future, past and duplicate stamps, a clock
+that goes back under use_sim_time, callbacks that raise, and a seeded fuzz stream of a few
+thousand malformed messages: the node must never end, stall or publish a non-finite field, and
+must answer every valid set that follows.
+"""
+
+import math
+import time
+
+import numpy as np
+import pytest
+from builtin_interfaces.msg import Time
+from rcl_interfaces.msg import Log
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from test_node import (
+    SYNCHRONIZERS,
+    Harness,
+    camera_info,
+    cloud_array,
+    disparity_array,
+    stereo_set,
+    synchronizer,
+)
+
+from wave_stereo_ros.ros import stereo_node
+from wave_stereo_ros.ros.fuzz_inputs import FuzzInputs
+from wave_stereo_ros.ros.stereo_inputs import INPUTS
+
+SEC = 1_000_000_000
+ANSWER_S = 2.0  # "the next valid set is answered within a second or two"
+RELIABLE = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+
+
+@pytest.fixture(scope='module', params=sorted(SYNCHRONIZERS))
+def harness(request):
+    with synchronizer(request.param):
+        harness = Harness(namespace=f'/robust_{request.param}', reliable_qos=True,
+                          max_disparity=16)
+        yield harness
+        harness.close()
+
+
+def at(nanoseconds):
+    sec, nanosec = divmod(nanoseconds, SEC)
+    return Time(sec=sec, nanosec=nanosec)
+
+
+def publish(harness, indexed_messages):
+    for index, msg in indexed_messages:
+        harness.source.publishers[index].publish(msg)
+
+
+def answered_within(harness, stamp, timeout=ANSWER_S):
+    return harness.sink.wait_stamped('disparity', stamp, timeout=timeout)
+
+
+def diagnostics_after(harness, predicate):
+    return harness.sink.diagnostics(predicate, since=time.time())
+
+
+@pytest.mark.parametrize('index', range(4))
+@pytest.mark.parametrize('bad_stamp', [Time(sec=-1, nanosec=0), Time(sec=5, nanosec=SEC)],
+                         ids=['negative sec', 'nanosec 1e9'])
+def test_a_stamp_ros_time_cannot_hold_is_rejected_on_any_input(harness, index, bad_stamp):
+    rejected, callback_errors = harness.node._stats.rejected, harness.node._guard.total
+    messages = stereo_set(harness.source.stamp())
+    messages[index].header.stamp = bad_stamp
+    publish(harness, enumerate(messages))
+    status = diagnostics_after(harness, lambda v: int(v['rejected_messages']) > rejected)
+    assert int(status['rejected_messages']) == rejected + 1
+    assert status['last_error'].startswith(f'{INPUTS[index][0]}: header.stamp.')
+    assert int(status['skipped.stamp']) >= 1
+    assert int(status['callback_errors']) == callback_errors
+    stamp = harness.source.stamp()
+    publish(harness, enumerate(stereo_set(stamp)))
+    answered_within(harness, stamp)
+
+
+@pytest.mark.parametrize('index', range(4))
+@pytest.mark.parametrize('ahead_s', [15, 86_400])
+def test_a_burst_of_lone_future_stamps_does_not_stall_pairing(harness, index, ahead_s):
+    now_ns = time.time_ns()
+    for offset in range(2 * harness.node._settings['queue_size']):
+        future = stereo_set(at(now_ns + ahead_s * SEC + offset))
+        harness.source.publishers[index].publish(future[index])
+    stamp = harness.source.stamp()
+    publish(harness, enumerate(stereo_set(stamp)))
+    answered_within(harness, stamp)  # the very next set
+    assert 'ahead of this node\'s clock' in harness.node._stats.last_error
+
+
+@pytest.mark.parametrize('kind', ['near future', 'past', 'duplicate'])
+def test_other_unpaired_bursts_delay_pairing_by_at_most_the_tolerance(harness, kind):
+    now_ns = time.time_ns()
+    offsets = {'near future': 500_000_000, 'past': -3600 * SEC, 'duplicate': 0}[kind]
+    for index in range(4):
+        for offset in range(harness.node._settings['queue_size'] + 2):
+            stamp = at(now_ns + offsets + (0 if kind == 'duplicate' else offset))
+            harness.source.publishers[index].publish(stereo_set(stamp)[index])
+            if index == 3 and offset == 0:
+                break  # leave the duplicate-stamped sets incomplete
+    deadline = time.monotonic() + ANSWER_S
+    while True:  # valid sets at 20 Hz until one is answered
+        stamp = harness.source.stamp()
+        publish(harness, enumerate(stereo_set(stamp)))
+        try:
+            answered_within(harness, stamp, timeout=0.05)
+            break
+        except AssertionError:
+            assert time.monotonic() < deadline, f'no valid set answered {ANSWER_S} s after {kind}'
+
+
+def test_the_clock_going_back_under_sim_time_empties_the_synchroniser():
+    with synchronizer('fallback' if np.random.default_rng().integers(2) else 'message_filters'):
+        harness = Harness(namespace='/sim_time', reliable_qos=True, max_disparity=16,
+                          use_sim_time=True)
+    try:
+        clock = harness.source.node.create_publisher(Clock, '/clock', 10)
+
+        def set_clock(nanoseconds):
+            deadline = time.monotonic() + 10.0
+            while harness.node.get_clock().now().nanoseconds != nanoseconds:
+                assert time.monotonic() < deadline, 'the node never took the /clock time'
+                clock.publish(Clock(clock=at(nanoseconds)))
+                time.sleep(0.02)
+
+        late = 2_000_000 * SEC
+        set_clock(late)
+        publish(harness, enumerate(stereo_set(at(late))))
+        answered_within(harness, at(late))
+        for offset in range(1, 12):  # lone left images fill the queue, admitted at `late`
+            harness.source.publishers[0].publish(stereo_set(at(late + offset))[0])
+        time.sleep(0.3)
+        early = late - 100 * SEC  # the simulation restarted, or the bag looped
+        set_clock(early)
+        publish(harness, enumerate(stereo_set(at(early))))
+        answered_within(harness, at(early))
+        # (/diagnostics is stamped with sim time here, so read the node's counters directly)
+        assert harness.node._inputs.resets == 1
+        assert harness.node._guard.total == 0
+    finally:
+        harness.close()
+
+
+def test_callbacks_that_raise_are_counted_and_the_node_keeps_running(harness, monkeypatch):
+    errors_before = harness.node._guard.total
+    slot = harness.node._slot
+    original_put = slot.put
+    calls = []
+
+    def put_failing_once(item):
+        calls.append(item)
+        if len(calls) == 1:
+            raise RuntimeError('injected hand-off failure')
+        original_put(item)
+
+    monkeypatch.setattr(slot, 'put', put_failing_once)
+    first = harness.source.stamp()
+    publish(harness, enumerate(stereo_set(first)))
+    status = diagnostics_after(harness, lambda v: int(v['callback_errors']) > errors_before)
+    assert 'synchroniser hand-off: RuntimeError: injected hand-off failure' in (
+        status['last_callback_error'])
+    stamp = harness.source.stamp()  # the synchroniser's lock was released: it still pairs
+    publish(harness, enumerate(stereo_set(stamp)))
+    answered_within(harness, stamp)
+    assert harness.sink.stamped('disparity', first) is None
+
+    def broken_cross_check(settings):
+        raise KeyError('injected')
+
+    monkeypatch.setattr(stereo_node, 'cross_check', broken_cross_check)
+    result, = harness.set(iterations=5)
+    assert not result.successful and 'internal error (KeyError' in result.reason
+    monkeypatch.undo()
+    harness.set_ok(iterations=4)
+    status = diagnostics_after(harness, lambda v: int(v['callback_errors']) >= errors_before + 2)
+    assert int(status['callback_errors']) == errors_before + 2
+
+
+def test_a_flood_of_rejected_sets_logs_one_line_per_kind(harness):
+    lines = []
+    rosout = harness.sink.node.create_subscription(Log, '/rosout', lines.append, RELIABLE)
+    try:
+        time.sleep(stereo_node.ERROR_LOG_PERIOD_S)  # earlier tests' reports have aged out
+        by_kind = harness.node._stats.problems_by_kind()
+        started = time.monotonic()
+        for width in range(20, 120):  # 100 distinct texts of one kind
+            stamp = harness.source.stamp()
+            messages = stereo_set(stamp)
+            messages[2] = camera_info(stamp, width=width)
+            messages[3] = camera_info(stamp, width=width, right=True)
+            publish(harness, enumerate(messages))
+            time.sleep(0.005)  # ~150 sets/s: a flood the worker and DDS queues keep up with
+        for value in np.linspace(1.0, 2.0, 50):  # and 50 of another
+            stamp = harness.source.stamp()
+            messages = stereo_set(stamp)
+            messages[2].k = [math.nan * value] + list(messages[2].k[1:])
+            publish(harness, enumerate(messages))
+            time.sleep(0.005)
+        flood_s = time.monotonic() - started
+        def grew(kind, least):
+            return lambda v: int(v.get(f'skipped.{kind}', 0)) - by_kind.get(kind, 0) >= least
+
+        # Sets may also be dropped by the worker or lost by KEEP_LAST DDS queues in a flood.
+        harness.sink.diagnostics(grew('image_size', 60))
+        harness.sink.diagnostics(grew('calibration', 30))
+        time.sleep(0.5)
+        ours = [line.msg for line in lines
+                if line.name.endswith('stereo_node') and 'skipping frame' in line.msg]
+        periods = math.ceil(flood_s / stereo_node.ERROR_LOG_PERIOD_S) + 1
+        assert 2 <= len(ours) <= 2 * periods, ours
+        assert sum('camera_info says' in line for line in ours) <= periods
+        assert sum('K[0] is nan' in line for line in ours) <= periods
+    finally:
+        harness.sink.node.destroy_subscription(rosout)
+
+
+def check_outputs_are_finite_and_consistent(harness, stamp):
+    disparity_msg = answered_within(harness, stamp)
+    for value in (disparity_msg.f, disparity_msg.t, disparity_msg.min_disparity,
+                  disparity_msg.max_disparity):
+        assert math.isfinite(value), disparity_msg
+    cloud_msg = harness.sink.wait_stamped('points2', stamp, timeout=ANSWER_S)
+    disparity = disparity_array(disparity_msg)
+    settings = harness.node._settings
+    with np.errstate(divide='ignore', invalid='ignore'):
+        depth = disparity_msg.f * disparity_msg.t / disparity
+        expected = ((disparity >= disparity_msg.min_disparity)
+                    & (disparity <= disparity_msg.max_disparity) & (disparity > 0)
+                    & (depth >= settings['point_cloud.min_depth'])
+                    & (depth <= settings['point_cloud.max_depth']))
+    cloud = cloud_array(cloud_msg)
+    finite = np.isfinite(cloud['x']) & np.isfinite(cloud['y']) & np.isfinite(cloud['z'])
+    np.testing.assert_array_equal(finite, expected)
+    np.testing.assert_allclose(cloud['z'][finite], depth[finite], rtol=1e-5)
+
+
+def test_fuzz_stream_of_malformed_messages_never_breaks_the_node(harness):
+    fuzz = FuzzInputs(seed=2026, height=48, width=64)
+    rejected, callback_errors = harness.node._stats.rejected, harness.node._guard.total
+    malformed_messages, valid_sets, malformed_stamps = 0, 0, []
+    while malformed_messages < 2000:
+        item = fuzz.item()
+        publish(harness, item.messages)
+        if item.answered:
+            check_outputs_are_finite_and_consistent(harness, item.stamp)
+            valid_sets += 1
+        else:
+            malformed_messages += len(item.messages)
+            malformed_stamps.append(item.stamp)
+    assert valid_sets >= 120
+    time.sleep(0.3)
+    answered_malformed = [s for s in malformed_stamps if harness.sink.stamped('disparity', s)]
+    assert answered_malformed == []
+    status = harness.sink.diagnostics()
+    assert int(status['callback_errors']) == callback_errors, status['last_callback_error']
+    assert int(status['rejected_messages']) > rejected
+    for kind in ('encoding', 'image_layout', 'image_size', 'calibration', 'stamp'):
+        assert int(status[f'skipped.{kind}']) > 0, kind
+    assert all(math.isfinite(msg.f) and math.isfinite(msg.t) and math.isfinite(msg.min_disparity)
+               and math.isfinite(msg.max_disparity) for msg in harness.sink.messages('disparity'))
