@@ -187,56 +187,44 @@ def test_a_skipped_pair_counts_as_holes(tmp_path):
     assert result["bad1"] == pytest.approx((plain["bad1"] + 100) / 2)
 
 
-def test_32fc1_ground_truth_image_is_raw_disparity(tmp_path):
+def with_gt_image(output_bag, path, encoding, gt):
+    """Copy a replayed bag to `path`, adding `gt` as an `encoding` image on /gt/raw per frame."""
     from wave_stereo_ros.pipeline.bagio import BagWriter, open_reader, read_messages
     from wave_stereo_ros.pipeline.image_codec import image_message
     from wave_stereo_ros.pipeline.typestore import deserialize
 
-    _, names, output_bag = run_round_trip("middlebury", tmp_path)
-    with_image = tmp_path / "with_image"
     reader = open_reader(output_bag)
-    with BagWriter(with_image) as bag:
-        for connection in reader.connections:
-            bag.copy_topic(connection)
-        for connection, log_time, raw in read_messages(reader, reader.connections):
-            bag.write_raw(connection.topic, log_time, raw)
-            if connection.topic == "/stereo/gt/disparity":
-                message = deserialize(raw, connection.msgtype)
-                gt = np.nan_to_num(ground_truth(), nan=0.0)  # 0 = unknown in 32FC1
-                bag.write("/gt/raw", log_time, image_message(message.header, gt, "32FC1"))
-    reader.close()
-    summary = evaluate.evaluate(with_image, tmp_path / "eval",
-                                evaluate.EvaluationOptions(gt_topic="/gt/raw"))
-    check_summary(summary, "middlebury", len(names))
-
-
-@pytest.mark.parametrize("change, text", [
-    ("size", "the prediction is 40x25 but its ground truth is 32x25"),
-    ("encoding", "/gt/raw holds 'mono16' images, but disparity is read from 32FC1 images"),
-])
-def test_ground_truth_of_another_size_or_encoding_is_a_clear_error(tmp_path, capsys, change,
-                                                                   text):
-    from wave_stereo_ros.pipeline.bagio import BagWriter, open_reader, read_messages
-    from wave_stereo_ros.pipeline.image_codec import image_message
-    from wave_stereo_ros.pipeline.typestore import deserialize
-
-    _, _, output_bag = run_round_trip("middlebury", tmp_path)
-    changed = tmp_path / "changed"
-    reader = open_reader(output_bag)
-    with BagWriter(changed) as bag:
+    with BagWriter(path) as bag:
         for connection in reader.connections:
             bag.copy_topic(connection)
         for connection, log_time, raw in read_messages(reader, reader.connections):
             bag.write_raw(connection.topic, log_time, raw)
             if connection.topic == "/stereo/gt/disparity":
                 header = deserialize(raw, connection.msgtype).header
-                gt = np.nan_to_num(ground_truth(), nan=0.0)
-                if change == "size":
-                    bag.write("/gt/raw", log_time, image_message(header, gt[:, :32], "32FC1"))
-                else:
-                    bag.write("/gt/raw", log_time,
-                              image_message(header, gt.astype(np.uint16), "mono16"))
+                bag.write("/gt/raw", log_time, image_message(header, gt, encoding))
     reader.close()
+    return path
+
+
+def test_32fc1_ground_truth_image_is_raw_disparity(tmp_path):
+    _, names, output_bag = run_round_trip("middlebury", tmp_path)
+    gt = np.nan_to_num(ground_truth(), nan=0.0)  # 0 = unknown in 32FC1
+    with_image = with_gt_image(output_bag, tmp_path / "with_image", "32FC1", gt)
+    summary = evaluate.evaluate(with_image, tmp_path / "eval",
+                                evaluate.EvaluationOptions(gt_topic="/gt/raw"))
+    check_summary(summary, "middlebury", len(names))
+
+
+@pytest.mark.parametrize("encoding, columns, text", [
+    ("32FC1", 32, "the prediction is 40x25 but its ground truth is 32x25"),
+    ("mono16", None, "/gt/raw holds 'mono16' images, but disparity is read from 32FC1 images"),
+])
+def test_ground_truth_of_another_size_or_encoding_is_a_clear_error(tmp_path, capsys, encoding,
+                                                                   columns, text):
+    _, _, output_bag = run_round_trip("middlebury", tmp_path)
+    gt = np.nan_to_num(ground_truth(), nan=0.0)[:, :columns]
+    changed = with_gt_image(output_bag, tmp_path / "changed", encoding,
+                            gt.astype(np.uint16) if encoding == "mono16" else gt)
     assert evaluate.main([str(changed), "--gt-topic", "/gt/raw",
                           "--output", str(tmp_path / "eval")]) == 1
     assert text in capsys.readouterr().err
