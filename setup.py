@@ -38,7 +38,7 @@ setup(
     ],
     install_requires=[
         'numpy', 'opencv-python-headless', 'torch', 'timm', 'rosbags', 'pyyaml', 'tqdm',
-        'matplotlib', 'scikit-image',
+        'matplotlib', 'scikit-image', 'onnx', 'onnxruntime', 'openvino',
     ],
     extras_require={'test': ['pytest']},
 )

@@ -4,12 +4,16 @@
   ros__parameters:
     # Engine. An empty weights path loads the bundled default checkpoint.
     weights: ""
-    device: "auto"            # auto, cpu, cuda, cuda:N
+    device: "auto"            # torch backend: auto, cpu, cuda, cuda:N
     precision: "fp32"         # fp32, fp16, bf16
+    backend: "torch"          # torch, onnxruntime, openvino
+    backend_device: ""        # onnxruntime: cpu, cuda[:N], tensorrt[:N]; openvino: CPU, GPU[.N], NPU
     iterations: 8             # 1..32, the paper uses 8
     max_disparity: 192        # input pixels; above 192 the input is scaled down
     pgcp_every: 3             # PGCP every K iterations; 0 disables it
     upsample_mode: "consistency_guided"   # or "standard"
+    network_scale: 1.0        # 0.05..1: run the network on the pair scaled by this
+    scale_upsampling: "bilinear"          # or "guided" (edge-aware, by the left image)
 
     # Input synchronisation and QoS.
     approximate_sync: false
@@ -17,6 +21,7 @@
     queue_size: 10
     future_stamp_tolerance: 1.0   # seconds; inputs stamped further ahead of the clock are rejected
     reliable_qos: false       # true for `ros2 bag play`; false = SensorData (best effort)
+    image_transport: "raw"    # or "compressed": subscribe to <image topic>/compressed (jpeg/png)
 
     # Outputs. Cloud, colour and confidence are only computed while they have subscribers.
     publish_point_cloud: true
@@ -25,4 +30,6 @@
       min_depth: 0.0          # metres
       max_depth: 100.0        # metres
       decimation: 1           # keep every N-th row and column
+    depth:
+      encoding: "32FC1"       # 32FC1 (m, NaN invalid) or 16UC1 (mm, 0 invalid); uses the depth limits above
     confidence_threshold: 0.0 # pixels below it are published as invalid

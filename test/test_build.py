@@ -54,7 +54,7 @@ def test_stereo_node_runs_the_way_ros2_run_finds_it(ros_executable):
 def test_every_console_script_has_a_launcher_with_a_working_interpreter(ros_executable):
     scripts = console_scripts()
     assert set(scripts) == {'stereo_node', 'play_bag', 'replay_bag', 'evaluate', 'dataset_to_bag',
-                            'train'}
+                            'train', 'export', 'benchmark'}
     for name, target in scripts.items():
         text = ros_executable(name).read_text()
         interpreter = Path(text.splitlines()[0].removeprefix('#!'))

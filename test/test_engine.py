@@ -8,8 +8,10 @@ import torch
 from wave_stereo_ros.inference import StereoEngine, WeightsError
 from wave_stereo_ros.inference import engine as engine_module
 from wave_stereo_ros.inference.preprocess import IMAGENET_MEAN, IMAGENET_STD
+from wave_stereo_ros.inference.scale_upsampling import guided_upsample
 from wave_stereo_ros.model import WaveStereo, WaveStereoConfig, fill_deterministic, read_checkpoint
 from wave_stereo_ros.model.wave_stereo import StereoPrediction
+from wave_stereo_ros.settings import DEFAULTS
 
 
 @pytest.fixture(scope="module")
@@ -63,14 +65,23 @@ def test_configure_between_frames_without_rebuilding(engine):
         result = engine.infer(*_pair())
         assert engine._model is model
         assert result.iterations == 4 and result.pgcp_injections == 0
-        assert model.config.context_upsample_mode == "standard"
+        assert engine.upsample_mode == "standard"
+        # Settings are passed per call: the shared network's config is left alone.
+        assert (model.config.context_upsample_mode, model.config.tf_refine_every) == (
+            "consistency_guided", 3)
         with pytest.raises(ValueError, match="iterations"):
             engine.configure(iterations=0, pgcp_every=2)
         assert engine.pgcp_every == 0  # a rejected call changes nothing
         for bad in (dict(max_disparity=-1), dict(pgcp_every=-2), dict(upsample_mode="x"),
-                    dict(max_disparity=float("nan"))):
+                    dict(max_disparity=float("nan")), dict(network_scale=0),
+                    dict(network_scale=1.5), dict(scale_upsampling="nearest")):
             with pytest.raises(ValueError):
-                engine.configure(**bad)
+                engine.configure(iterations=7, **bad)
+            assert engine.iterations == 4
+        for name in ("iterations", "max_disparity", "pgcp_every", "upsample_mode",
+                     "network_scale", "scale_upsampling", "backend", "backend_device"):
+            with pytest.raises(AttributeError):
+                setattr(engine, name, getattr(engine, name))
     finally:
         engine.configure(iterations=2, pgcp_every=3, upsample_mode="consistency_guided")
 
@@ -99,9 +110,12 @@ def test_device_and_precision_errors():
 def test_engine_defaults_are_the_same_from_a_file_and_from_a_model():
     from_file = StereoEngine(device="cpu")
     from_model = StereoEngine.from_model(WaveStereo(), device="cpu")
-    settings = ("iterations", "max_disparity", "pgcp_every", "upsample_mode")
+    settings = ("iterations", "max_disparity", "pgcp_every", "upsample_mode", "network_scale",
+                "scale_upsampling", "backend", "backend_device")
     assert [getattr(from_file, k) for k in settings] == [getattr(from_model, k) for k in settings]
+    assert [getattr(from_model, k) for k in settings] == [DEFAULTS[k] for k in settings]
     assert from_model.iterations == 8 and from_model.pgcp_every == 3
+    assert (from_model.network_scale, from_model.backend) == (1.0, "torch")
 
 
 def test_bf16_on_cpu_runs_close_to_fp32():
@@ -147,7 +161,7 @@ class KnownDisparity(torch.nn.Module):
         self.seen = []
         self.config = WaveStereoConfig()
 
-    def forward(self, left, right, iterations):
+    def forward(self, left, right, iterations, pgcp_every, upsample_mode):
         self.seen.append(left.clone())
         h, w = left.shape[-2:]
         disp = torch.from_numpy(self.values[:h, :w]).view(1, 1, h, w)
@@ -178,19 +192,29 @@ def test_padding_is_top_right_replicate_and_cropped_back():
     assert result.network_size == (70, 300) and result.scale == 1.0
 
 
-def test_max_disparity_above_192_downscales_and_rescales():
+@pytest.mark.parametrize("settings, size, padded, scale", [
+    (dict(max_disparity=384), (60, 200), (64, 224), 0.5),
+    (dict(network_scale=0.5), (60, 200), (64, 224), 0.5),
+    (dict(network_scale=0.5, max_disparity=384), (30, 100), (32, 128), 0.25),  # they compose
+])
+def test_max_disparity_above_192_and_network_scale_downscale_and_rescale(settings, size, padded,
+                                                                         scale):
     stub = KnownDisparity(_known_map(256, 256))
-    engine = StereoEngine.from_model(stub, device="cpu", max_disparity=384)
+    engine = StereoEngine.from_model(stub, device="cpu", **settings)
     left, right = _pair(120, 400)
     result = engine.infer(left, right)
-    assert result.network_size == (60, 200) and result.scale == pytest.approx(0.5)
+    assert result.network_size == size and result.scale == pytest.approx(scale)
     seen = stub.seen[-1][0].permute(1, 2, 0).numpy()
-    assert seen.shape == (64, 224, 3)
-    area = cv2.resize(left, (200, 60), interpolation=cv2.INTER_AREA)
-    np.testing.assert_allclose(seen[4:, :200], _expected_input(area), atol=1e-6)
-    net_disp = stub.values[4:64, :200]
-    expected = cv2.resize(net_disp, (400, 120), interpolation=cv2.INTER_LINEAR) / 0.5
-    np.testing.assert_allclose(result.disparity, expected, rtol=1e-5, atol=1e-3)
+    assert seen.shape == (*padded, 3)
+    top = padded[0] - size[0]
+    area = cv2.resize(left, size[::-1], interpolation=cv2.INTER_AREA)
+    np.testing.assert_allclose(seen[top:, :size[1]], _expected_input(area), atol=1e-6)
+    net_disp = stub.values[top:padded[0], :size[1]]
+    expected = cv2.resize(net_disp, (400, 120), interpolation=cv2.INTER_LINEAR) / scale
+    valid = expected <= engine.max_disparity
+    assert valid.mean() > 0.9
+    np.testing.assert_allclose(result.disparity[valid], expected[valid], rtol=1e-5, atol=1e-3)
+    assert np.isnan(result.disparity[~valid]).all()
 
 
 def test_max_disparity_below_192_marks_larger_disparities_nan():
@@ -203,3 +227,30 @@ def test_max_disparity_below_192_marks_larger_disparities_nan():
     np.testing.assert_array_equal(result.disparity[~beyond], stub.values[~beyond])
     assert (result.confidence[beyond] == 0).all()
     assert result.network_size == (64, 96) and result.scale == 1.0
+
+
+def test_guided_upsampling_keeps_a_depth_edge_on_the_image_edge():
+    # Full resolution: a bright object (disparity 30) right of column 47 on a dark
+    # background (10); the network sees the 2× smaller pair, where the edge is blurred.
+    h, w = 64, 96
+    truth = np.where(np.arange(w) >= 47, 30.0, 10.0).astype(np.float32)[None].repeat(h, 0)
+    rng = np.random.default_rng(0)
+    left = np.where(truth[..., None] > 20, 200, 40) + rng.integers(0, 8, (h, w, 3))
+    left = left.astype(np.uint8)
+    small = cv2.resize(left, (w // 2, h // 2), interpolation=cv2.INTER_AREA)
+    low = cv2.resize(truth, (w // 2, h // 2), interpolation=cv2.INTER_AREA) / 2
+    low_t = torch.from_numpy(low)[None, None]
+    guided = guided_upsample(low_t, small, left)[0, 0].numpy() * 2
+    bilinear = cv2.resize(low, (w, h), interpolation=cv2.INTER_LINEAR) * 2
+    band = slice(42, 52)
+    guided_error = np.abs(guided - truth)[:, band].mean()
+    bilinear_error = np.abs(bilinear - truth)[:, band].mean()
+    assert bilinear_error > 1.5 and guided_error < 0.5 * bilinear_error
+    flat = guided_upsample(torch.full((1, 1, 32, 48), 7.0), small, left)
+    np.testing.assert_allclose(flat.numpy(), 7.0, atol=1e-3)
+    stub = KnownDisparity(np.full((64, 64), 12.0, np.float32))
+    engine = StereoEngine.from_model(stub, device="cpu", network_scale=0.5,
+                                     scale_upsampling="guided")
+    result = engine.infer(left, left)
+    assert result.disparity.shape == (h, w) and result.network_size == (32, 48)
+    np.testing.assert_allclose(result.disparity, 24.0, atol=1e-3)

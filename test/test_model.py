@@ -95,12 +95,10 @@ def _pgcp_iterations(model, iterations, every):
     hooks = [model.update_block.gru.register_forward_hook(lambda *a: gru_calls.append(1)),
              model.update_block.transformer.register_forward_hook(
                  lambda *a: fired.append(len(gru_calls) - 1))]
-    model.config.tf_refine_every = every
     try:
         with torch.inference_mode():
-            pred = model(*_images(64, 64), iterations=iterations)
+            pred = model(*_images(64, 64), iterations=iterations, pgcp_every=every)
     finally:
-        model.config.tf_refine_every = 3
         for hook in hooks:
             hook.remove()
     assert len(gru_calls) == iterations

@@ -108,13 +108,15 @@ def winner_take_all(left, right, max_disparity):
 class StubEngine:
     """Deterministic StereoEngine stand-in with switches for delay and failure."""
 
-    def __init__(self, weights, device, precision, iterations, max_disparity, pgcp_every,
-                 upsample_mode):
+    def __init__(self, weights, device, precision, backend, backend_device, **settings):
         self.device = 'stub' if device == 'auto' else device
         self.precision = precision
-        self.settings = dict(iterations=iterations, max_disparity=max_disparity,
-                             pgcp_every=pgcp_every, upsample_mode=upsample_mode)
+        self.backend = backend
+        self.settings = settings  # the run-time ones: iterations, max_disparity, ...
         self.delay_s = 0.0
+        self.gate = threading.Event()  # cleared: infer waits until the test sets it
+        self.gate.set()
+        self.inferring = False
         self.error = None
         self.confidence = None  # a test-chosen confidence map replaces the computed one
         self.crop_result = False  # misbehave: return results one row short
@@ -129,7 +131,10 @@ class StubEngine:
         assert color_order == 'rgb' and left.dtype == np.uint8 and left.shape[2] == 3
         if self.error is not None:
             raise self.error
+        self.inferring = True
+        self.gate.wait()
         time.sleep(self.delay_s)
+        self.inferring = False
         started = time.perf_counter()
         disparity, confidence = winner_take_all(left, right, self.settings['max_disparity'])
         if self.confidence is not None:
@@ -147,12 +152,21 @@ class StubEngine:
 
 
 class StubFactory:
-    """Builds StubEngines like StereoEngine's constructor; refuses the device 'tpu'."""
+    """Builds StubEngines like StereoEngine's constructor; refuses the device 'tpu'.
+
+    A build waits while `gate` is cleared (`waiting` says so), to test builds in progress.
+    """
 
     def __init__(self):
         self.engines = []
+        self.gate = threading.Event()
+        self.gate.set()
+        self.waiting = False
 
     def __call__(self, **arguments):
+        self.waiting = True
+        self.gate.wait()
+        self.waiting = False
         if arguments['device'] == 'tpu':
             raise ValueError("device 'tpu' is not supported; use 'auto', 'cpu' or 'cuda[:N]'")
         self.engines.append(StubEngine(**arguments))
@@ -170,6 +184,8 @@ class Sink:
 
     TOPICS = {
         'disparity': DisparityImage,
+        'depth': Image,
+        'depth/camera_info': CameraInfo,
         'points2': PointCloud2,
         'disparity/color': Image,
         'confidence': Image,
@@ -411,6 +427,16 @@ def test_known_pair_gives_disparity_and_cloud_with_the_right_geometry(harness):
         r, g, b = left[v, u]
         assert packed == (int(r) << 16) | (int(g) << 8) | int(b)
 
+    depth = harness.sink.wait_stamped('depth', stamp)
+    assert (depth.encoding, depth.height, depth.width, depth.header.frame_id) == (
+        '32FC1', HEIGHT, WIDTH, 'left_optical')
+    metres = np.frombuffer(bytes(depth.data), np.float32).reshape(HEIGHT, WIDTH)
+    np.testing.assert_array_equal(metres[valid], points['z'][valid])  # REP 118: m, NaN
+    assert np.isnan(metres[~valid]).all()
+    depth_info = harness.sink.wait_stamped('depth/camera_info', stamp)
+    assert depth_info.header == depth.header
+    assert list(depth_info.p) == list(camera_info(stamp).p)
+
     info = harness.sink.wait_stamped('stereo_node/inference_info', stamp)
     assert (info.network_height, info.network_width) == (HEIGHT, WIDTH)
     assert info.iterations == 8 and info.pgcp_injections == 3
@@ -446,7 +472,7 @@ def test_out_of_range_and_inconsistent_parameters_are_rejected_and_change_nothin
                                 ('confidence_threshold', 1.5, 'out of range'),
                                 ('point_cloud.min_depth', 500.0, 'max_depth'),
                                 ('upsample_mode', 'bicubic', 'upsample_mode'),
-                                ('device', 'tpu', 'tpu'),
+                                ('backend', 'tensorflow', 'backend must be one of'),
                                 ('iterations', 'eight', 'type')):
         before = harness.get(name)
         result = harness.set(**{name: value})[0]
@@ -468,12 +494,112 @@ def test_live_iterations_change_applies_to_the_next_frame(harness):
     harness.set_ok(iterations=8)
 
 
-def test_precision_change_builds_a_new_engine(harness):
-    harness.set_ok(precision='bf16')
-    assert len(harness.factory.engines) == 2
+def test_precision_change_builds_a_new_engine_while_the_old_one_serves(harness):
+    engines = len(harness.factory.engines)
+    harness.factory.gate.clear()  # the build waits until the test lets it finish
+    try:
+        harness.set_ok(precision='bf16')  # returns at once: the build runs on its own thread
+        wait_until(lambda: harness.factory.waiting, what='the engine build to start')
+        refused = harness.set(precision='fp16')[0]
+        assert not refused.successful and 'still being built' in refused.reason
+        harness.set_ok(iterations=5)  # run-time settings still apply, and reach the new one
+        stamp, _ = harness.frame()
+        info = harness.sink.wait_stamped('stereo_node/inference_info', stamp)
+        assert (info.precision, info.iterations) == ('fp32', 5)  # the old engine serves
+        assert 'building an engine' in harness.sink.diagnostics()['engine_state']
+    finally:
+        harness.factory.gate.set()
+    wait_until(lambda: harness.node.engine_state == 'ready', what='the new engine')
+    assert len(harness.factory.engines) == engines + 1
     assert harness.factory.current.settings['max_disparity'] == MAX_DISPARITY
     stamp, _ = harness.frame()
-    assert harness.sink.wait_stamped('stereo_node/inference_info', stamp).precision == 'bf16'
+    info = harness.sink.wait_stamped('stereo_node/inference_info', stamp)
+    assert (info.precision, info.iterations) == ('bf16', 5)
+    harness.set_ok(precision='fp32', iterations=8)
+    wait_until(lambda: harness.node.engine_state == 'ready', what='the fp32 engine')
+
+
+def test_a_failed_engine_build_keeps_the_old_engine_and_sets_the_parameter_back(harness):
+    serving = harness.node._engine
+    harness.set_ok(device='tpu')  # accepted; the build then fails on its own thread
+    wait_until(lambda: harness.get('device') == 'auto', what='device to be set back')
+    status = harness.sink.diagnostics(lambda v: 'build failed' in v['engine_state'])
+    assert "device 'tpu' is not supported" in status['engine_state']
+    assert harness.node._engine is serving
+    stamp, _ = harness.frame()
+    assert harness.sink.wait_stamped('stereo_node/inference_info', stamp).device == 'stub'
+
+
+def test_parameters_return_while_an_inference_is_running(harness):
+    engine = harness.factory.current
+    engine.gate.clear()
+    try:
+        stamp = harness.send()
+        wait_until(lambda: engine.inferring, what='an inference to start')
+        for name, value in (('iterations', 3), ('max_disparity', 32), ('pgcp_every', 2),
+                            ('point_cloud.decimation', 2)):
+            harness.set_ok(**{name: value})
+            assert engine.inferring, f'{name} waited for the frame to finish'
+    finally:
+        engine.gate.set()
+    harness.sink.wait_stamped('disparity', stamp)
+    stamp, _ = harness.frame()  # the next frame has the new settings
+    info = harness.sink.wait_stamped('stereo_node/inference_info', stamp)
+    assert (info.iterations, info.pgcp_injections) == (3, 2)
+    cloud = harness.sink.wait_stamped('points2', stamp)
+    assert (cloud.height, cloud.width) == (HEIGHT // 2, WIDTH // 2)
+    harness.set_ok(iterations=8, max_disparity=MAX_DISPARITY, pgcp_every=3,
+                   **{'point_cloud.decimation': 1})
+
+
+def test_compressed_image_transport_is_decoded_and_a_corrupt_payload_skipped(harness):
+    from sensor_msgs.msg import CompressedImage
+
+    namespace = harness.node.get_namespace()
+    publishers = [harness.source.node.create_publisher(
+        CompressedImage, f'{namespace}/{side}/image_rect/compressed', RELIABLE)
+        for side in ('left', 'right')]
+    harness.set_ok(image_transport='compressed')
+    wait_until(lambda: all(p.get_subscription_count() for p in publishers),
+               what='the node to subscribe to the compressed topics')
+    left, right, truth = synthetic_pair()
+
+    def png(array, stamp, data=None):
+        ok, encoded = cv2.imencode('.png', cv2.cvtColor(array, cv2.COLOR_RGB2BGR))
+        msg = CompressedImage(format='rgb8; png compressed bgr8',
+                              data=encoded.tobytes() if data is None else data)
+        msg.header.stamp, msg.header.frame_id = stamp, 'left_optical'
+        return msg
+
+    def send(left_msg, right_msg, stamp):
+        publishers[0].publish(left_msg)
+        publishers[1].publish(right_msg)
+        harness.source.publish([None, None, camera_info(stamp), camera_info(stamp, right=True)])
+
+    try:
+        deadline = time.monotonic() + TIMEOUT
+        while True:
+            stamp = harness.source.stamp()
+            send(png(left, stamp), png(right, stamp), stamp)
+            try:
+                disparity = harness.sink.wait_stamped('disparity', stamp, timeout=1.0)
+                break
+            except AssertionError:
+                assert time.monotonic() < deadline, 'no answer over compressed transport'
+        valid = np.isfinite(truth)  # png is lossless: the same disparity as raw images
+        np.testing.assert_allclose(disparity_array(disparity)[valid],
+                                   truth[valid] - (CX_LEFT - CX_RIGHT))
+        skipped = harness.node._stats.problems_by_kind().get('payload', 0)
+        stamp = harness.source.stamp()
+        truncated = png(left, stamp).data[:40]
+        send(png(left, stamp, data=bytes(truncated)), png(right, stamp), stamp)
+        status = harness.sink.diagnostics(
+            lambda v: int(v.get('skipped.payload', 0)) > skipped, since=time.time() - 0.5)
+        assert 'left: the png payload (40 bytes) does not decode' in status['last_error']
+    finally:
+        harness.set_ok(image_transport='raw')
+        harness.wait_connected()
+    harness.frame()
 
 
 def test_decimation_confidence_threshold_and_depth_limits(harness):
@@ -514,7 +640,7 @@ def test_decimation_confidence_threshold_and_depth_limits(harness):
 
 
 def test_expensive_outputs_only_with_subscribers_or_when_enabled(harness, monkeypatch):
-    built = {'point_cloud': 0, 'color_image': 0, 'confidence_image': 0}
+    built = {'point_cloud': 0, 'depth_image': 0, 'color_image': 0, 'confidence_image': 0}
     for name in built:
         original = getattr(stereo_node.outputs, name)
 
@@ -526,16 +652,32 @@ def test_expensive_outputs_only_with_subscribers_or_when_enabled(harness, monkey
     harness.frame()
     assert all(count >= 1 for count in built.values()), built
 
-    for topic in ('points2', 'disparity/color', 'confidence'):
+    for topic in ('points2', 'depth', 'disparity/color', 'confidence'):
         harness.sink.unsubscribe(topic)
     node = harness.node
     wait_until(lambda: node._cloud_pub.get_subscription_count() == 0
+               and node._depth_pub.get_subscription_count() == 0
                and node._color_pub.get_subscription_count() == 0
                and node._confidence_pub.get_subscription_count() == 0,
                what='the node to see the unsubscriptions')
     built.update({name: 0 for name in built})
-    harness.frame()
-    assert built == {'point_cloud': 0, 'color_image': 0, 'confidence_image': 0}
+    stamp, _ = harness.frame()
+    assert built == {'point_cloud': 0, 'depth_image': 0, 'color_image': 0, 'confidence_image': 0}
+    time.sleep(0.3)
+    assert harness.sink.stamped('depth/camera_info', stamp) is None  # only beside a depth
+
+    harness.sink.subscribe('depth')
+    harness.set_ok(**{'depth.encoding': '16UC1'})
+    wait_until(lambda: node._depth_pub.get_subscription_count() > 0, what='resubscription')
+    stamp, _ = harness.frame()
+    depth = harness.sink.wait_stamped('depth', stamp)
+    assert (depth.encoding, depth.step) == ('16UC1', 2 * WIDTH)
+    millimetres = np.frombuffer(bytes(depth.data), np.uint16).reshape(HEIGHT, WIDTH)
+    assert millimetres[0, 20] == round(1000 * FX * BASELINE / (4 - (CX_LEFT - CX_RIGHT)))
+    assert millimetres[0, 0] == 0  # no disparity there: invalid
+    assert harness.set(**{'depth.encoding': '8UC1'})[0].reason == (
+        "depth.encoding must be one of 32FC1, 16UC1, got '8UC1'")
+    harness.set_ok(**{'depth.encoding': '32FC1'})
 
     harness.sink.subscribe('points2')
     wait_until(lambda: node._cloud_pub.get_subscription_count() > 0, what='resubscription')

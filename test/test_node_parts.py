@@ -74,14 +74,21 @@ def test_stats_rate_percentiles_and_last_error():
 
 def test_parameter_table_matches_the_issue_list():
     assert [spec.name for spec in PARAMETERS] == [
-        'weights', 'device', 'precision', 'iterations', 'max_disparity', 'pgcp_every',
-        'upsample_mode', 'approximate_sync', 'slop', 'queue_size', 'future_stamp_tolerance',
-        'reliable_qos',
+        'weights', 'device', 'precision', 'backend', 'backend_device', 'iterations',
+        'max_disparity', 'pgcp_every', 'upsample_mode', 'network_scale', 'scale_upsampling',
+        'approximate_sync', 'slop', 'queue_size', 'future_stamp_tolerance', 'reliable_qos',
+        'image_transport',
         'publish_point_cloud', 'point_cloud.use_color', 'point_cloud.min_depth',
-        'point_cloud.max_depth', 'point_cloud.decimation', 'confidence_threshold']
+        'point_cloud.max_depth', 'point_cloud.decimation', 'depth.encoding',
+        'confidence_threshold']
     iterations = next(spec for spec in PARAMETERS if spec.name == 'iterations').descriptor()
     assert (iterations.integer_range[0].from_value, iterations.integer_range[0].to_value) == (
         1, 32)
+    scale = next(spec for spec in PARAMETERS if spec.name == 'network_scale').descriptor()
+    assert (scale.floating_point_range[0].from_value, scale.floating_point_range[0].to_value) == (
+        0.05, 1.0)
+    backend = next(spec for spec in PARAMETERS if spec.name == 'backend').descriptor()
+    assert backend.additional_constraints == 'one of: torch, onnxruntime, openvino'
     assert DEFAULTS['iterations'] == 8 and DEFAULTS['pgcp_every'] == 3
 
 
@@ -89,9 +96,33 @@ def test_cross_check_and_engine_arguments():
     assert cross_check(DEFAULTS) is None
     reason = cross_check({**DEFAULTS, 'point_cloud.min_depth': 5.0, 'point_cloud.max_depth': 5.0})
     assert 'min_depth (5.0) must be smaller than point_cloud.max_depth (5.0)' in reason
+    assert cross_check({**DEFAULTS, 'backend': 'tensorflow'}) == (
+        "backend must be one of torch, onnxruntime, openvino, got 'tensorflow'")
     assert engine_arguments(DEFAULTS) == {
-        'weights': '', 'device': 'auto', 'precision': 'fp32', 'iterations': 8,
-        'max_disparity': 192, 'pgcp_every': 3, 'upsample_mode': 'consistency_guided'}
+        'weights': '', 'device': 'auto', 'precision': 'fp32', 'backend': 'torch',
+        'backend_device': '', 'iterations': 8, 'max_disparity': 192, 'pgcp_every': 3,
+        'upsample_mode': 'consistency_guided', 'network_scale': 1.0,
+        'scale_upsampling': 'bilinear'}
+
+
+def test_command_line_flags_come_from_the_same_table_with_its_ranges(capsys):
+    import argparse
+
+    from wave_stereo_ros import settings
+
+    parser = argparse.ArgumentParser()
+    settings.add_arguments(parser, settings.ENGINE + settings.SYNC + settings.OUTPUT)
+    args = parser.parse_args(['--iterations', '4', '--network-scale', '0.5',
+                              '--backend', 'openvino', '--max-depth', '20'])
+    values = settings.chosen(args, settings.ENGINE + settings.OUTPUT)
+    assert values == {**{name: DEFAULTS[name] for name in values}, 'iterations': 4,
+                      'network_scale': 0.5, 'backend': 'openvino', 'point_cloud.max_depth': 20.0}
+    for argv, text in ((['--iterations', '99'], 'iterations must be in 1..32, got 99'),
+                       (['--network-scale', 'half'], "expected float, got 'half'"),
+                       (['--backend', 'tf'], 'backend must be one of torch, onnxruntime')):
+        with pytest.raises(SystemExit):
+            parser.parse_args(argv)
+        assert text in capsys.readouterr().err
 
 
 class ListLogger:

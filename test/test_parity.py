@@ -70,13 +70,10 @@ def test_consistency_guided_1_iteration(model, fixture):
 
 
 def test_standard_upsampling_4_iterations(model, fixture):
-    model.config.context_upsample_mode = "standard"
-    try:
-        with torch.inference_mode():
-            pred = model(_normalise(fixture["left_rgb"]), _normalise(fixture["right_rgb"]),
-                         iterations=4)
-    finally:
-        model.config.context_upsample_mode = "consistency_guided"
+    with torch.inference_mode():
+        pred = model(_normalise(fixture["left_rgb"]), _normalise(fixture["right_rgb"]),
+                     iterations=4, upsample_mode="standard")
+    assert model.config.context_upsample_mode == "consistency_guided"  # per call, not stored
     assert_matches(pred.disparity[0, 0].numpy(), fixture["disp_standard_it4"])
 
 

@@ -201,3 +201,55 @@ def test_inference_info_matches_the_generated_interface():
     assert (received.device, received.precision) == ('cpu', 'fp32')
     assert (received.inference_ms, received.total_ms, received.dropped_frames) == (12.5, 20.0, 7)
     assert received.header.stamp.sec == 3
+
+
+@pytest.mark.parametrize('text, expected', [
+    ('bgr8; jpeg compressed bgr8', ('bgr8', 'jpeg', True)),
+    ('rgb8; png compressed rgb8', ('rgb8', 'png', False)),
+    ('mono16; png compressed ', ('mono16', 'png', True)),
+    ('jpeg', ('', 'jpeg', True)),
+])
+def test_compressed_formats_parse_as_image_transport_writes_them(text, expected):
+    from wave_stereo_ros.pipeline.image_codec import parse_compressed_format
+
+    assert parse_compressed_format(text) == expected
+
+
+def compressed(data, format_text):
+    from types import SimpleNamespace
+
+    return SimpleNamespace(format=format_text, data=np.asarray(data, np.uint8).reshape(-1))
+
+
+def test_compressed_png_and_jpeg_decode_to_rgb_in_8_and_16_bit():
+    import cv2
+
+    from wave_stereo_ros.pipeline.image_codec import compressed_image_message, decode_image
+    from wave_stereo_ros.pipeline.outputs import header
+
+    rng = np.random.default_rng(3)
+    rgb = rng.integers(0, 256, (20, 30, 3), dtype=np.uint8)
+    png = compressed_image_message(header(1, 2, 'cam'), rgb, 'png')
+    assert png.format == 'rgb8; png compressed bgr8'
+    np.testing.assert_array_equal(decode_image(png), rgb)  # lossless, channel order kept
+    smooth = np.repeat(np.linspace(0, 255, 30, dtype=np.uint8)[None, :, None], 20, 0)
+    jpeg = compressed_image_message(header(1, 2, 'cam'), np.repeat(smooth, 3, 2), 'jpeg')
+    assert np.abs(decode_image(jpeg).astype(int) - smooth).max() <= 3
+    stored_rgb = compressed(cv2.imencode('.png', rgb)[1], 'rgb8; png compressed rgb8')
+    np.testing.assert_array_equal(decode_image(stored_rgb), rgb)  # RGB bytes kept as RGB
+    mono16 = (rgb[..., 0].astype(np.uint16) * 257)
+    decoded = decode_image(compressed(cv2.imencode('.png', mono16)[1], 'mono16; png compressed'))
+    np.testing.assert_array_equal(decoded, np.repeat(rgb[..., :1], 3, 2))
+
+
+@pytest.mark.parametrize('format_text, data, text, kind', [
+    ('bgr8; jpeg compressed bgr8', b'\xff\xd8\xff\xe0 truncated', 'does not decode', 'payload'),
+    ('bgr8; jpeg compressed bgr8', b'', 'does not decode', 'payload'),
+    ('bgr8; tiff compressed bgr8', b'II*\x00', 'names no codec of', 'encoding'),
+])
+def test_corrupt_or_unknown_compressed_images_are_refused_by_kind(format_text, data, text, kind):
+    from wave_stereo_ros.pipeline.image_codec import decode_image
+
+    with pytest.raises(InputError, match=text) as refused:
+        decode_image(compressed(np.frombuffer(data, np.uint8), format_text), 'left')
+    assert refused.value.kind == kind and str(refused.value).startswith('left: ')

@@ -35,7 +35,8 @@ from wave_stereo_ros.ros.fuzz_inputs import FuzzInputs
 REPO = Path(__file__).resolve().parents[1]
 START_NS = 1_700_000_000 * 10**9
 PERIOD_NS = 100_000_000
-OUTPUTS = {"/stereo/disparity": DisparityImage, "/stereo/points2": PointCloud2,
+OUTPUTS = {"/stereo/disparity": DisparityImage, "/stereo/depth": Image,
+           "/stereo/depth/camera_info": CameraInfo, "/stereo/points2": PointCloud2,
            "/stereo/confidence": Image,
            "/stereo/stereo_node/inference_info": StereoInferenceInfo}
 INPUTS = {"/stereo/left/image_rect": Image, "/stereo/right/image_rect": Image,
@@ -48,11 +49,11 @@ def sample(index):
                          500.0, 0.12, CX_LEFT, CX_RIGHT, 12.5)
 
 
-def write_input_bag(path, frames, storage="mcap", storage_extra=None):
+def write_input_bag(path, frames, storage="mcap", storage_extra=None, compressed=None):
     """Write ``frames`` pairs at 10 Hz as dataset_to_bag does; ``storage_extra(bag)`` adds more."""
     with BagWriter(path, storage) as bag:
         for index in range(frames):
-            write_sample(bag, sample(index), START_NS + index * PERIOD_NS)
+            write_sample(bag, sample(index), START_NS + index * PERIOD_NS, compressed)
         if storage_extra:
             storage_extra(bag)
     return path
@@ -111,6 +112,18 @@ def test_output_bag_reads_back_into_rclpy_classes_with_ros2_bag_metadata(tmp_pat
     cloud = deserialize_message(messages["/stereo/points2"][0][1], PointCloud2)
     assert (cloud.height, cloud.width) == (HEIGHT, WIDTH)
     assert [f.name for f in cloud.fields] == ["x", "y", "z", "rgb"]
+    depth = deserialize_message(messages["/stereo/depth"][0][1], Image)
+    assert (depth.encoding, depth.header) == ("32FC1", disparity.header)
+    metres = np.frombuffer(bytes(depth.data), np.float32).reshape(HEIGHT, WIDTH)
+    z = np.frombuffer(bytes(cloud.data), np.float32).reshape(HEIGHT, WIDTH, 4)[..., 2]
+    np.testing.assert_array_equal(np.isnan(metres), np.isnan(z))
+    np.testing.assert_allclose(metres[valid], 500.0 * 0.12 / shifted[valid], rtol=1e-6)
+    np.testing.assert_array_equal(metres[valid], z[valid])
+    depth_info = deserialize_message(messages["/stereo/depth/camera_info"][0][1], CameraInfo)
+    left_info = deserialize_message(messages["/stereo/left/camera_info"][0][1], CameraInfo)
+    assert depth_info.header == depth.header
+    assert (list(depth_info.p), list(depth_info.k), depth_info.width) == (
+        list(left_info.p), list(left_info.k), left_info.width)
     info = deserialize_message(messages["/stereo/stereo_node/inference_info"][0][1],
                                StereoInferenceInfo)
     assert (info.device, info.precision, info.iterations, info.pgcp_injections) == (
@@ -125,6 +138,23 @@ def test_output_bag_reads_back_into_rclpy_classes_with_ros2_bag_metadata(tmp_pat
         json_file = rosidl_description(cls.__module__.split(".")[0], cls.__name__)
         expected = json.loads(json_file.read_text())["type_hashes"][0]["hash_string"]
         assert hashes[topic] == expected == connections[topic].digest, topic
+
+
+def test_depth_in_millimetres_with_zero_for_invalid_and_beyond_the_limits(tmp_path):
+    input_bag = write_input_bag(tmp_path / "in", 1)
+    replay(input_bag, tmp_path / "out", ErrorPatternEngine(),
+           ReplayOptions(depth_encoding="16UC1", max_depth=0.895))
+    messages, _ = read_bag(tmp_path / "out")
+    depth = deserialize_message(messages["/stereo/depth"][0][1], Image)
+    assert depth.encoding == "16UC1" and depth.step == 2 * WIDTH
+    millimetres = np.frombuffer(bytes(depth.data), np.uint16).reshape(HEIGHT, WIDTH)
+    engine_answer = ErrorPatternEngine().infer(texture(0), texture(1)).disparity
+    with np.errstate(invalid="ignore", divide="ignore"):
+        metres = 500.0 * 0.12 / (engine_answer - (CX_LEFT - CX_RIGHT))
+        kept = np.isfinite(metres) & (metres <= 0.895)
+    assert 0 < kept.sum() < np.isfinite(metres).sum()  # the limit cuts some pixels
+    np.testing.assert_array_equal(millimetres[~kept], 0)
+    np.testing.assert_allclose(millimetres[kept], np.rint(metres[kept] * 1000), atol=1)
 
 
 def rosidl_description(package, name):
@@ -348,8 +378,8 @@ def test_command_line_reports_and_exit_codes(tmp_path, capsys, monkeypatch):
     out = capsys.readouterr().out
     assert "pairs: read 3, paired 3, processed 3, skipped 0" in out and "throughput:" in out
     messages, _ = read_bag(tmp_path / "out")
-    assert set(messages) == {"/stereo/disparity", "/stereo/confidence",
-                             "/stereo/stereo_node/inference_info"}
+    assert set(messages) == {"/stereo/disparity", "/stereo/depth", "/stereo/depth/camera_info",
+                             "/stereo/confidence", "/stereo/stereo_node/inference_info"}
     assert replay_bag.main([str(input_bag), str(tmp_path / "out")]) == 1
     assert "exists already" in capsys.readouterr().err
     assert replay_bag.main([str(input_bag), str(tmp_path / "x"), "--min-depth", "5",
@@ -358,3 +388,18 @@ def test_command_line_reports_and_exit_codes(tmp_path, capsys, monkeypatch):
     with pytest.raises(SystemExit):
         replay_bag.main(["--help"])
     assert "--no-copy-inputs" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("codec", ["png", "jpeg"])
+def test_compressed_image_bags_from_dataset_to_bag_replay_like_raw_ones(tmp_path, codec):
+    write_input_bag(tmp_path / "in", 3, compressed=codec)
+    topics = {c.topic: c.msgtype for c in open_reader(tmp_path / "in").connections}
+    assert topics["/stereo/left/image_rect/compressed"] == "sensor_msgs/msg/CompressedImage"
+    assert "/stereo/left/image_rect" not in topics
+    engine = ErrorPatternEngine()
+    summary = replay(tmp_path / "in", tmp_path / "out", engine, ReplayOptions())
+    assert (summary.paired, summary.processed) == (3, 3)
+    assert summary.messages_read["/stereo/left/image_rect/compressed"] == 3
+    assert engine.calls == 3
+    messages, _ = read_bag(tmp_path / "out")
+    assert len(messages["/stereo/disparity"]) == 3

@@ -37,16 +37,19 @@ def contexts():
     node_side.close()
 
 
+@pytest.mark.parametrize("compressed", [None, "png"])
 def test_bag_played_to_the_node_comes_back_as_replay_writes_it(tmp_path, contexts, spawn,
-                                                                ros_executable):
+                                                                ros_executable, compressed):
     node_side, test_side = contexts
-    input_bag = write_input_bag(tmp_path / "in", FRAMES)
+    input_bag = write_input_bag(tmp_path / "in", FRAMES, compressed=compressed)
     replay(input_bag, tmp_path / "offline", ErrorPatternEngine(), ReplayOptions())
     offline = [raw for _, raw in read_bag(tmp_path / "offline")[0]["/stereo/disparity"]]
 
+    transport = "compressed" if compressed else "raw"
     node_side.add(StereoNode(lambda **arguments: ErrorPatternEngine(),
                              context=node_side.context, namespace="/stereo",
-                             parameter_overrides=[Parameter("reliable_qos", value=True)]))
+                             parameter_overrides=[Parameter("reliable_qos", value=True),
+                                                  Parameter("image_transport", value=transport)]))
     sink = test_side.add(Node("disparity_sink", context=test_side.context))
     received, lock = [], threading.Lock()
 

@@ -1,4 +1,4 @@
-"""Numpy stereo pair in, disparity out: device, precision, padding and disparity-range scaling."""
+"""Numpy stereo pair in, disparity out: backend, precision, padding and resolution scaling."""
 
 import logging
 import numbers
@@ -17,14 +17,18 @@ from ..model import (
     model_from_checkpoint,
     pgcp_schedule,
 )
-from ..model.config import validate_runtime
+from ..model.config import validate_iterations, validate_runtime
 from ..model.precision import resize_fp32
-from .confidence import cost_volume_confidence
+from ..settings import BACKENDS, DEFAULTS, RUNTIME_ENGINE_SETTINGS, SCALE_UPSAMPLINGS
+from .backends import OnnxRuntimeBackend, OpenVinoBackend, TorchBackend
+from .confidence import confidence_map
 from .device import resolve_device, resolve_precision
 from .errors import WeightsError
+from .export import ExportSettings, cache_root
 from .fusion import fold_batchnorm
-from .preprocess import crop_padding, padding_for, resize_pair, to_network_input, validate_pair
+from .preprocess import crop_padding, padding_for, resize_pair, validate_pair
 from .result import StereoResult
+from .scale_upsampling import guided_upsample
 
 log = logging.getLogger(__name__)
 
@@ -35,127 +39,201 @@ WEIGHTS_HELP = (
     f"which writes {DEFAULT_WEIGHTS}")
 
 
+def _setting(name: str, doc: str) -> property:
+    """Make a read-only view of one run-time setting (changed only by ``configure``)."""
+    return property(lambda self: self._settings[name], doc=doc)
+
+
 class StereoEngine:
     """Runs WAVE-Stereo on rectified image pairs.
 
     Pre-processing is the release's: RGB/255, ImageNet normalisation, padding to multiples
     of 32 at the top and right by edge replication, and cropping back.
 
-    ``max_disparity``: the network sees 0..192 px of disparity at its input resolution.
-    Above 192 the images are downscaled by s = 192/max_disparity (INTER_AREA; the exact
-    factor is ``network_width / input_width``, reported as ``result.scale``) and the
-    disparity is resized back bilinearly and multiplied by 1/s. That covers the range at
-    roughly s² of the compute, but with 1/s coarser disparity steps and detail. At or
-    below 192 the network runs natively and disparities above ``max_disparity`` are
-    marked invalid: **NaN** with confidence 0 (as are negative ones).
+    Network resolution: the pair is downscaled (INTER_AREA) by
+    s = ``network_scale`` × min(1, 192/``max_disparity``); the exact factor is
+    ``network_width / input_width``, reported as ``result.scale``. The disparity comes back
+    to the input size ×1/s, bilinearly or (``scale_upsampling="guided"``) by a guided
+    filter steered by the full-resolution left image, which keeps depth edges on image
+    edges; confidence is resized bilinearly. ``network_scale`` < 1 trades detail for
+    roughly s² of the compute; ``max_disparity`` > 192 needs it, because the network sees
+    0..192 px at its input resolution. Disparities above ``max_disparity`` (and negative
+    ones) are marked invalid: **NaN** with confidence 0.
+
+    Backends (see :mod:`.backends`): ``torch`` (on ``device``), ``onnxruntime`` or
+    ``openvino`` (on ``backend_device``; pre/post-processing on the CPU), all returning the
+    same :class:`StereoResult`. Defaults of every setting: :mod:`wave_stereo_ros.settings`.
 
     Weights: a checkpoint path, or ``None``/``""`` for the bundled
     ``wave_stereo_ros/weights/default.pth``. Only when no file is found and
     ``allow_random_weights=True`` does it run on seeded random weights (logged as a warning).
 
-    Confidence: see :func:`cost_volume_confidence` (cost-volume mass near the answer).
+    Confidence: see :func:`.confidence.confidence_mass` (cost-volume mass near the answer).
     ``result.timings_ms`` has ``preprocess``, ``network``, ``postprocess``, ``total``.
+    Settings are read-only properties; ``configure`` changes the run-time ones.
     """
 
-    def __init__(self, weights: Optional[str] = None, device: str = "auto",
-                 precision: str = "fp32", iterations: int = 8, max_disparity: float = 192,
-                 pgcp_every: int = 3, upsample_mode: str = "consistency_guided",
-                 allow_random_weights: bool = False, model: Optional[torch.nn.Module] = None):
-        """Load ``weights`` (see the class notes), or use ``model`` as given (see from_model)."""
+    def __init__(self, weights: Optional[str] = None, device: str = DEFAULTS["device"],
+                 precision: str = DEFAULTS["precision"],
+                 iterations: int = DEFAULTS["iterations"],
+                 max_disparity: float = DEFAULTS["max_disparity"],
+                 pgcp_every: int = DEFAULTS["pgcp_every"],
+                 upsample_mode: str = DEFAULTS["upsample_mode"],
+                 network_scale: float = DEFAULTS["network_scale"],
+                 scale_upsampling: str = DEFAULTS["scale_upsampling"],
+                 backend: str = DEFAULTS["backend"],
+                 backend_device: str = DEFAULTS["backend_device"],
+                 allow_random_weights: bool = False, model: Optional[torch.nn.Module] = None,
+                 cache_dir: Optional[str] = None):
+        """Load ``weights`` (see the class notes), or use ``model`` as given (see from_model).
+
+        ``cache_dir`` holds exported models (default :func:`.export.cache_root`).
+        """
         if model is not None and weights:
             raise ValueError("pass either weights (a file) or model (a built network), not both")
-        torch_device = resolve_device(device)
-        autocast_dtype = resolve_precision(precision, torch_device)
+        if backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+        if backend == "torch" and backend_device:
+            raise ValueError(f"backend_device {backend_device!r} is for the onnxruntime and "
+                             f"openvino backends; the torch backend runs on device=...")
+        if backend == "torch":
+            torch_device = resolve_device(device)
+            autocast_dtype = resolve_precision(precision, torch_device)
+        elif device in ("auto", "cpu"):
+            torch_device = torch.device("cpu")
+        else:
+            raise ValueError(f"backend {backend} pre/post-processes on the CPU and runs on "
+                             f"backend_device; leave device at 'auto' or 'cpu', not {device!r}")
         if model is None:
-            model = _build_model(weights, allow_random_weights)
+            model, _ = load_network(weights, allow_random_weights)
         self._model = model.to(torch_device).eval()
         self._device = torch_device
         self._precision = precision
-        self._autocast_dtype = autocast_dtype
+        self._backend_name = backend
+        cache = Path(cache_dir) if cache_dir else cache_root()
+        threads = torch.get_num_threads()
+        if backend == "torch":
+            self._backend = TorchBackend(self._model, torch_device, autocast_dtype)
+        elif backend == "onnxruntime":
+            self._backend = OnnxRuntimeBackend(self._model, cache, backend_device, precision,
+                                               threads)
+        else:
+            self._backend = OpenVinoBackend(self._model, cache, backend_device, precision,
+                                            threads)
+        self._backend_device = backend_device
         self.network_range = float(model.config.max_disp)
+        self._settings = {name: DEFAULTS[name] for name in RUNTIME_ENGINE_SETTINGS}
         self.configure(iterations=iterations, max_disparity=max_disparity,
-                       pgcp_every=pgcp_every, upsample_mode=upsample_mode)
+                       pgcp_every=pgcp_every, upsample_mode=upsample_mode,
+                       network_scale=network_scale, scale_upsampling=scale_upsampling)
 
     @classmethod
-    def from_model(cls, model: torch.nn.Module, device: str = "auto", precision: str = "fp32",
-                   **settings) -> "StereoEngine":
+    def from_model(cls, model: torch.nn.Module, device: str = DEFAULTS["device"],
+                   precision: str = DEFAULTS["precision"], **settings) -> "StereoEngine":
         """Wrap an already built network (e.g. one being trained) without reading files.
 
         The model is used as is (moved to ``device`` and put in eval mode, not copied), so
         the engine sees later weight updates; engines built from a file fold BatchNorm.
+        Exporting backends export the weights as they are when a setting is first used.
         """
         return cls(device=device, precision=precision, model=model, **settings)
 
     @property
     def device(self) -> str:
-        """Where the network runs, e.g. ``"cpu"`` or ``"cuda:0"``."""
-        return str(self._device)
+        """Where the network runs, e.g. ``"cpu"``, ``"cuda:0"`` or ``"openvino:CPU"``."""
+        return self._backend.describe()
 
     @property
     def precision(self) -> str:
         """``"fp32"``, ``"fp16"`` or ``"bf16"``."""
         return self._precision
 
+    @property
+    def backend(self) -> str:
+        """``"torch"``, ``"onnxruntime"`` or ``"openvino"``."""
+        return self._backend_name
+
+    @property
+    def backend_device(self) -> str:
+        """The onnxruntime/openvino device as given (empty: the backend's CPU default)."""
+        return self._backend_device
+
+    iterations = _setting("iterations", "GRU refinement iterations per frame.")
+    max_disparity = _setting("max_disparity", "Largest valid disparity in input pixels.")
+    pgcp_every = _setting("pgcp_every", "PGCP period K (0 = off).")
+    upsample_mode = _setting("upsample_mode", "The network's final context upsampling.")
+    network_scale = _setting("network_scale", "Factor applied to the pair before the network.")
+    scale_upsampling = _setting("scale_upsampling", "How a scaled-down disparity returns.")
+
     def configure(self, iterations: Optional[int] = None,
                   max_disparity: Optional[float] = None, pgcp_every: Optional[int] = None,
-                  upsample_mode: Optional[str] = None) -> None:
-        """Change settings between frames (no rebuild); ``None`` keeps a setting.
+                  upsample_mode: Optional[str] = None, network_scale: Optional[float] = None,
+                  scale_upsampling: Optional[str] = None) -> None:
+        """Change run-time settings between frames (no rebuild); ``None`` keeps a setting.
 
         All values are checked before any is applied, so a ValueError changes nothing.
+        Exporting backends export once per new network size/setting, then reuse it.
         """
-        iterations = self.iterations if iterations is None else iterations
-        max_disparity = self.max_disparity if max_disparity is None else max_disparity
-        pgcp_every = self.pgcp_every if pgcp_every is None else pgcp_every
-        upsample_mode = self.upsample_mode if upsample_mode is None else upsample_mode
-        if (isinstance(iterations, bool) or not isinstance(iterations, numbers.Integral)
-                or iterations < 1):
-            raise ValueError(f"iterations must be an integer >= 1, got {iterations!r}")
-        if (isinstance(max_disparity, bool) or not isinstance(max_disparity, numbers.Real)
-                or not np.isfinite(max_disparity) or max_disparity <= 0):
-            raise ValueError(f"max_disparity must be a positive number of pixels, "
-                             f"got {max_disparity!r}")
-        validate_runtime(pgcp_every, upsample_mode, self._model.config.context_upsample_sigma)
-        self.iterations = int(iterations)
-        self.max_disparity = float(max_disparity)
-        self.pgcp_every = int(pgcp_every)
-        self.upsample_mode = upsample_mode
-        self._model.config.tf_refine_every = self.pgcp_every
-        self._model.config.context_upsample_mode = upsample_mode
+        given = dict(iterations=iterations, max_disparity=max_disparity, pgcp_every=pgcp_every,
+                     upsample_mode=upsample_mode, network_scale=network_scale,
+                     scale_upsampling=scale_upsampling)
+        new = {k: self._settings[k] if v is None else v for k, v in given.items()}
+        validate_iterations(new["iterations"])
+        for name in ("max_disparity", "network_scale"):
+            value = new[name]
+            if (isinstance(value, bool) or not isinstance(value, numbers.Real)
+                    or not np.isfinite(value) or value <= 0):
+                raise ValueError(f"{name} must be a positive number, got {value!r}")
+        if new["network_scale"] > 1:
+            raise ValueError(f"network_scale must be in (0, 1], got {new['network_scale']!r}")
+        validate_runtime(new["pgcp_every"], new["upsample_mode"],
+                         self._model.config.context_upsample_sigma)
+        if new["scale_upsampling"] not in SCALE_UPSAMPLINGS:
+            raise ValueError(f"scale_upsampling must be one of {SCALE_UPSAMPLINGS}, "
+                             f"got {new['scale_upsampling']!r}")
+        for name in ("iterations", "pgcp_every"):
+            new[name] = int(new[name])
+        for name in ("max_disparity", "network_scale"):
+            new[name] = float(new[name])
+        self._settings = new
 
-    def network_size(self, height: int, width: int):
+    def network_size(self, height: int, width: int, settings: Optional[dict] = None):
         """(h, w) the network runs at for an input of ``height``×``width`` (before padding)."""
-        if self.max_disparity <= self.network_range:
+        settings = self._settings if settings is None else settings
+        s = settings["network_scale"] * min(1.0, self.network_range / settings["max_disparity"])
+        if s == 1.0:
             return height, width
-        s = self.network_range / self.max_disparity
         return max(1, round(height * s)), max(1, round(width * s))
 
     def infer(self, left: np.ndarray, right: np.ndarray, color_order: str = "rgb"
               ) -> StereoResult:
         """Disparity (px, NaN = invalid) and confidence for one rectified pair at its size."""
         start = time.perf_counter()
+        settings = self._settings  # one frame, one set of settings, whatever configure does
         left, right = validate_pair(left, right, color_order)
         height, width = left.shape[:2]
-        net_h, net_w = self.network_size(height, width)
+        net_h, net_w = self.network_size(height, width, settings)
         scale = net_w / width
-        left, right = resize_pair(left, right, (net_h, net_w))
+        small_left, small_right = resize_pair(left, right, (net_h, net_w))
         pad = padding_for((net_h, net_w))
+        exported = ExportSettings(net_h + pad[0], net_w + pad[1], settings["iterations"],
+                                  settings["pgcp_every"], settings["upsample_mode"])
+        padded = [np.pad(image, ((pad[0], 0), (0, pad[1]), (0, 0)), mode="edge")[None]
+                  for image in (small_left, small_right)]
         with torch.inference_mode():
-            x_left = to_network_input(left, self._device, pad)
-            x_right = to_network_input(right, self._device, pad)
-            self._sync()
             t_net = time.perf_counter()
-            with torch.autocast(self._device.type, dtype=self._autocast_dtype,
-                                enabled=self._precision != "fp32"):
-                pred = self._model(x_left, x_right, iterations=self.iterations)
-            self._sync()
+            disparity, mass = self._backend.run(*padded, exported)
             t_post = time.perf_counter()
-            disparity = crop_padding(pred.disparity.float(), pad)
-            confidence = crop_padding(cost_volume_confidence(
-                pred.prob.float(), pred.coarse_disparity, x_left.shape[-2:]), pad)
+            disparity = crop_padding(disparity, pad)
+            confidence = crop_padding(confidence_map(mass, (exported.height, exported.width)),
+                                      pad)
             if scale != 1.0:
-                disparity = resize_fp32(disparity, (height, width)) / scale
                 confidence = resize_fp32(confidence, (height, width))
-            invalid = ~((disparity >= 0) & (disparity <= self.max_disparity))
+                if settings["scale_upsampling"] == "guided":
+                    disparity = guided_upsample(disparity, small_left, left) / scale
+                else:
+                    disparity = resize_fp32(disparity, (height, width)) / scale
+            invalid = ~((disparity >= 0) & (disparity <= settings["max_disparity"]))
             disparity = disparity.masked_fill(invalid, float("nan"))
             confidence = confidence.masked_fill(invalid, 0.0)
             disparity = disparity[0, 0].cpu().numpy()
@@ -163,28 +241,25 @@ class StereoEngine:
         end = time.perf_counter()
         return StereoResult(
             disparity=disparity, confidence=confidence, network_size=(net_h, net_w),
-            scale=scale, iterations=self.iterations,
-            pgcp_injections=len(pgcp_schedule(self.iterations, self.pgcp_every)),
+            scale=scale, iterations=settings["iterations"],
+            pgcp_injections=len(pgcp_schedule(settings["iterations"], settings["pgcp_every"])),
             device=self.device, precision=self.precision,
             timings_ms={"preprocess": 1e3 * (t_net - start), "network": 1e3 * (t_post - t_net),
                         "postprocess": 1e3 * (end - t_post), "total": 1e3 * (end - start)})
 
-    def _sync(self):
-        if self._device.type == "cuda":
-            torch.cuda.synchronize(self._device)
 
-
-def _build_model(weights, allow_random_weights: bool) -> WaveStereo:
+def load_network(weights, allow_random_weights: bool):
+    """Return (inference-ready network with BatchNorm folded, weights path or None if random)."""
     path = Path(weights) if weights else DEFAULT_WEIGHTS
     if not path.is_file():
         if weights or not allow_random_weights:
             raise WeightsError(f"no weights file at {path}: {WEIGHTS_HELP}")
         log.warning("no weights at %s: running with seeded random weights "
                     "(allow_random_weights=True); the disparity is meaningless", path)
-        return fold_batchnorm(fill_deterministic(WaveStereo(WaveStereoConfig())))
+        return fold_batchnorm(fill_deterministic(WaveStereo(WaveStereoConfig()))), None
     try:
         model, _ = model_from_checkpoint(path)
     except CheckpointError as exc:
         raise WeightsError(f"{exc}. To fix: {WEIGHTS_HELP}") from None
     log.info("loaded weights from %s", path)
-    return fold_batchnorm(model)
+    return fold_batchnorm(model), path

@@ -8,23 +8,24 @@ Build and run::
     pred = model.eval()(left, right, iterations=8)
     pred.disparity                                # B×1×H×W, pixels at input resolution
 
-Forward: ``model(left, right, iterations=None) -> StereoPrediction``.
+Forward: ``model(left, right, iterations=None, pgcp_every=None, upsample_mode=None)
+-> StereoPrediction``.
 
 - ``left``/``right``: B×3×H×W float RGB, ``x/255`` then ImageNet-normalised
   (mean 0.485, 0.456, 0.406; std 0.229, 0.224, 0.225); H and W multiples of 32
   (the release pads at the top and right with replicated edges; the inference engine
   does this for you).
 - ``iterations``: defaults to ``config.train_iters`` (12) in training mode and
-  ``config.inference_iters`` (8, the paper's) in eval mode.
+  ``config.inference_iters`` (8, the paper's) in eval mode; ``pgcp_every`` (PGCP period K,
+  0 = off) defaults to ``config.tf_refine_every`` and ``upsample_mode``
+  ('standard' | 'consistency_guided') to ``config.context_upsample_mode``. These are
+  per-call arguments (no new weights); the config only holds their defaults.
 - Eval mode upsamples only the last iteration. Training mode upsamples every iteration:
   ``pred.init_disparity`` (soft-argmin d0 ×4, bilinear to full resolution) and
   ``pred.iteration_disparities`` (list of N tensors B×1×H×W, first to last) are what the
   paper's loss ``0.5·SmoothL1(d0↑) + Σ 0.9^(N−i)·L1(d_i)`` needs.
 - Also returned: ``prob`` (B×48×H/4×W/4 cost-volume softmax), ``coarse_disparity``
   (last iteration at 1/4 resolution, in full-resolution pixels), ``pgcp_iterations``.
-- Run-time knobs in ``model.config`` (no new weights): ``tf_refine_every`` (PGCP period
-  K, 0 = off), ``context_upsample_mode`` ('standard' | 'consistency_guided'),
-  ``context_upsample_sigma``.
 
 Checkpoints: ``load_checkpoint(model, path)`` (bare state_dict or under ``model``,
 ``state_dict``, ``model_state``, ``model_state_dict``, ``net``, ``network``; ``module.``

@@ -20,7 +20,9 @@ class WaveStereoConfig:
 
     Run-time knobs that need no new weights: ``inference_iters``, ``tf_refine_every``
     (PGCP period K, 0 turns PGCP off), ``context_upsample_mode`` and
-    ``context_upsample_sigma``. Everything else changes the state_dict.
+    ``context_upsample_sigma``. The first three are only the defaults of
+    ``WaveStereo.forward``'s per-call arguments (kept here so configs round-trip with the
+    release). Everything else changes the state_dict.
     ``valid_iters`` is the release's VALID_ITERS (4), recorded so configs round-trip with
     the release; this package evaluates with ``inference_iters`` (the paper's 8).
     """
@@ -64,8 +66,7 @@ class WaveStereoConfig:
         validate_runtime(self.tf_refine_every, self.context_upsample_mode,
                          self.context_upsample_sigma)
         for name in ("train_iters", "valid_iters", "inference_iters"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+            validate_iterations(getattr(self, name), name)
 
     @classmethod
     def from_dict(cls, values: Mapping[str, Any]) -> "WaveStereoConfig":
@@ -94,6 +95,13 @@ class WaveStereoConfig:
     def to_yaml(self, path) -> None:
         """Write the config as a YAML mapping."""
         Path(path).write_text(yaml.safe_dump(self.to_dict(), sort_keys=False))
+
+
+def validate_iterations(iterations: int, name: str = "iterations") -> None:
+    """Check a GRU iteration count (an integer >= 1); shared by config, model and engine."""
+    if (isinstance(iterations, bool) or not isinstance(iterations, numbers.Integral)
+            or iterations < 1):
+        raise ValueError(f"{name} must be an integer >= 1, got {iterations!r}")
 
 
 def validate_runtime(refine_every: int, upsample_mode: str, sigma: float) -> None:

@@ -4,6 +4,8 @@ from typing import List
 
 import torch
 
+from .export_ops import gather, keep_fp32
+
 
 class GeometryVolume:
     """A D-axis pyramid of the aggregated (pre-softmax) cost, sampled linearly per pixel.
@@ -32,11 +34,11 @@ class GeometryVolume:
             frac = (pos - left).to(volume.dtype)
             left = left.long()
             samples.append(_take(volume, left) * (1 - frac) + _take(volume, left + 1) * frac)
-        return torch.cat(samples, 1)
+        return keep_fp32(torch.cat(samples, 1))
 
 
 def _take(volume: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
     """Gather along D, reading zero where the index falls outside the volume."""
     inside = (index >= 0) & (index < volume.shape[1])
-    values = torch.gather(volume, 1, index.clamp(0, volume.shape[1] - 1))
+    values = gather(volume, 1, index.clamp(0, volume.shape[1] - 1))
     return values * inside.to(volume.dtype)

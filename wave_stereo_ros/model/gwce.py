@@ -4,6 +4,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from .export_ops import gather, keep_fp32
+
 
 def warp_right(right: torch.Tensor, disp: torch.Tensor) -> torch.Tensor:
     """Sample right features at ``x - disp`` on the same row (linear, border-clamped).
@@ -16,10 +18,10 @@ def warp_right(right: torch.Tensor, disp: torch.Tensor) -> torch.Tensor:
     pos = (x - disp).clamp(0, w - 1)
     left = pos.floor().clamp(max=w - 2)  # w >= 8: inputs are at least 32 px wide
     frac = (pos - left).to(right.dtype)
-    index = left.long().expand(-1, right.shape[1], -1, -1)
-    v0 = torch.gather(right, 3, index)
-    v1 = torch.gather(right, 3, (index + 1).clamp(max=w - 1))
-    return v0 + (v1 - v0) * frac
+    index = left.long()
+    v0 = gather(right, 3, index)
+    v1 = gather(right, 3, index + 1)
+    return keep_fp32(v0 + (v1 - v0) * frac)
 
 
 class GeoWarpEncoder(nn.Module):

@@ -10,7 +10,7 @@ from torch.profiler import record_function
 
 from .aggregation import CostAggregation
 from .backbone import Backbone
-from .config import WaveStereoConfig, validate_runtime
+from .config import WaveStereoConfig, validate_iterations, validate_runtime
 from .conv_blocks import ConvAct, ConvBlock
 from .cost_volume import correlation_volume
 from .geometry import GeometryVolume
@@ -80,18 +80,19 @@ class WaveStereo(nn.Module):
         self.spx_1_gru = UpConvFuse(32, 16, 16)
         self.spx_gru = nn.Conv2d(16, 9, 3, 1, 1)
 
-    def forward(self, left: torch.Tensor, right: torch.Tensor,
-                iterations: Optional[int] = None) -> StereoPrediction:
+    def forward(self, left: torch.Tensor, right: torch.Tensor, iterations: Optional[int] = None,
+                pgcp_every: Optional[int] = None,
+                upsample_mode: Optional[str] = None) -> StereoPrediction:
         """Predict disparity for ImageNet-normalised RGB images (B×3×H×W, H, W % 32 == 0).
 
-        ``iterations`` defaults to ``config.train_iters`` in training mode and
-        ``config.inference_iters`` in eval mode. The run-time knobs
-        ``config.tf_refine_every``, ``context_upsample_mode`` and ``context_upsample_sigma``
-        are read on every call.
+        Run-time settings are per call, as RAFT passes ``iters``, so one model serves
+        engines with different settings and an export fixes them as constants:
+        ``iterations`` (default ``config.train_iters`` in training mode,
+        ``config.inference_iters`` in eval mode), ``pgcp_every`` (PGCP period K, 0 = off;
+        default ``config.tf_refine_every``) and ``upsample_mode`` (default
+        ``config.context_upsample_mode``).
         """
         cfg = self.config
-        validate_runtime(cfg.tf_refine_every, cfg.context_upsample_mode,
-                         cfg.context_upsample_sigma)
         if left.shape != right.shape or left.dim() != 4 or left.shape[1] != 3:
             raise ValueError(f"expected two B×3×H×W tensors of one shape, got "
                              f"{tuple(left.shape)} and {tuple(right.shape)}")
@@ -100,8 +101,10 @@ class WaveStereo(nn.Module):
                              f"{tuple(left.shape[-2:])}")
         if iterations is None:
             iterations = cfg.train_iters if self.training else cfg.inference_iters
-        if iterations < 1:
-            raise ValueError(f"iterations must be >= 1, got {iterations}")
+        pgcp_every = cfg.tf_refine_every if pgcp_every is None else pgcp_every
+        upsample_mode = cfg.context_upsample_mode if upsample_mode is None else upsample_mode
+        validate_iterations(iterations)
+        validate_runtime(pgcp_every, upsample_mode, cfg.context_upsample_sigma)
         batch = left.shape[0]
 
         with record_function(STAGES[0]):
@@ -123,7 +126,7 @@ class WaveStereo(nn.Module):
         with record_function(STAGES[5]):
             stems = (self.stem_1(left), self.stem_2(left))
 
-        pgcp = pgcp_schedule(iterations, cfg.tf_refine_every)
+        pgcp = pgcp_schedule(iterations, pgcp_every)
         upsampled = []
         for itr in range(iterations):
             disp = disp.detach()
@@ -132,16 +135,15 @@ class WaveStereo(nn.Module):
             disp = disp + delta.float()
             if self.training or itr == iterations - 1:
                 with record_function(STAGES[5]):
-                    upsampled.append(self.upsample(disp, h, stems))
+                    upsampled.append(self.upsample(disp, h, stems, upsample_mode))
         return StereoPrediction(disparity=upsampled[-1], iteration_disparities=upsampled,
                                 init_disparity=init_up, coarse_disparity=disp * 4, prob=prob,
                                 pgcp_iterations=pgcp)
 
-    def upsample(self, disp, h, stems):
+    def upsample(self, disp, h, stems, mode):
         """Context-upsample a 1/4 disparity to full resolution with weights decoded from h."""
         stem_1, stem_2 = stems
         x = self.spx_2_gru(self.update_block.mask_feat_4(h), stem_2)
         x = self.spx_1_gru(self.spx(x), stem_1)
         weights = F.softmax(self.spx_gru(x).float(), 1)
-        return context_upsample(disp * 4, weights, self.config.context_upsample_mode,
-                                self.config.context_upsample_sigma)
+        return context_upsample(disp * 4, weights, mode, self.config.context_upsample_sigma)

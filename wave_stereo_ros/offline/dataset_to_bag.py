@@ -14,14 +14,14 @@ Per sample, all stamped alike (one frame every ``1/--rate`` s from ``--start-tim
 
 import argparse
 import sys
-from typing import Iterable
+from typing import Iterable, Optional
 
 import numpy as np
 from tqdm import tqdm
 
 from ..pipeline.bagio import DEFAULT_STORAGE, STORAGES, BagError, BagWriter
 from ..pipeline.camera_model import StereoCamera
-from ..pipeline.image_codec import image_message
+from ..pipeline.image_codec import COMPRESSED_CODECS, compressed_image_message, image_message
 from ..pipeline.outputs import DisparityRange, disparity_image, header
 from ..pipeline.typestore import message_class
 from .datasets import FORMATS, DatasetError, StereoSample, find_scenes
@@ -63,14 +63,24 @@ def ground_truth_range(disparity: np.ndarray) -> DisparityRange:
     return DisparityRange(min(0.0, float(known.min())), float(known.max()))
 
 
-def write_sample(bag: BagWriter, sample: StereoSample, stamp: int) -> None:
-    """Write one sample's pair, camera_infos and ground truth, all at ``stamp`` (ns)."""
+def write_sample(bag: BagWriter, sample: StereoSample, stamp: int,
+                 compressed: Optional[str] = None) -> None:
+    """Write one sample's pair, camera_infos and ground truth, all at ``stamp`` (ns).
+
+    With ``compressed`` ('jpeg' or 'png') the pair goes to ``<image topic>/compressed`` as
+    image_transport's compressed plugin publishes it, instead of raw rgb8.
+    """
     sec, nanosec = divmod(stamp, 1_000_000_000)
     left_header, right_header = header(sec, nanosec, LEFT_FRAME), header(sec, nanosec, RIGHT_FRAME)
     left_info = camera_info(left_header, sample, right=False)
     right_info = camera_info(right_header, sample, right=True)
-    bag.write(LEFT_IMAGE, stamp, image_message(left_header, sample.left_rgb, "rgb8"))
-    bag.write(RIGHT_IMAGE, stamp, image_message(right_header, sample.right_rgb, "rgb8"))
+    for topic, image_header, rgb in ((LEFT_IMAGE, left_header, sample.left_rgb),
+                                     (RIGHT_IMAGE, right_header, sample.right_rgb)):
+        if compressed is None:
+            bag.write(topic, stamp, image_message(image_header, rgb, "rgb8"))
+        else:
+            bag.write(f"{topic}/compressed", stamp,
+                      compressed_image_message(image_header, rgb, compressed))
     bag.write(LEFT_INFO, stamp, left_info)
     bag.write(RIGHT_INFO, stamp, right_info)
     bag.write(GT_SCENE, stamp, message_class("std_msgs/msg/String")(data=sample.name))
@@ -85,14 +95,14 @@ def write_sample(bag: BagWriter, sample: StereoSample, stamp: int) -> None:
 
 def write_bag(samples: Iterable[StereoSample], output_bag, storage: str = DEFAULT_STORAGE,
               start_ns: int = DEFAULT_START_S * 1_000_000_000, rate_hz: float = DEFAULT_RATE_HZ,
-              total=None) -> int:
+              total=None, compressed: Optional[str] = None) -> int:
     """Write ``samples`` as consecutive frames into a new bag; return how many were written."""
     period_ns = int(round(1e9 / rate_hz))
     written = 0
     with BagWriter(output_bag, storage) as bag:
         for index, sample in enumerate(tqdm(samples, total=total, unit="pair",
                                             desc="dataset_to_bag", disable=None)):
-            write_sample(bag, sample, start_ns + index * period_ns)
+            write_sample(bag, sample, start_ns + index * period_ns, compressed)
             written += 1
     return written
 
@@ -112,6 +122,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--start-time", type=float, default=DEFAULT_START_S,
                         help="stamp of the first frame, seconds since the epoch")
     parser.add_argument("--limit", type=int, default=None, help="write at most N samples")
+    parser.add_argument("--compressed", choices=COMPRESSED_CODECS, default=None,
+                        help="write the images as CompressedImage on <topic>/compressed")
     return parser
 
 
@@ -124,7 +136,8 @@ def main(argv=None) -> int:
     try:
         scenes = find_scenes(args.format, args.path)[:args.limit]
         written = write_bag((scene.load() for scene in scenes), args.output_bag, args.storage,
-                            int(args.start_time * 1e9), args.rate, total=len(scenes))
+                            int(args.start_time * 1e9), args.rate, total=len(scenes),
+                            compressed=args.compressed)
     except (DatasetError, BagError, ValueError) as error:
         print(f"dataset_to_bag: {error}", file=sys.stderr)
         return 1

@@ -34,6 +34,7 @@ from tqdm import tqdm
 
 from ..pipeline.bagio import BagError, deserialize, open_reader, read_messages, topic_connections
 from ..pipeline.sync import stamp_nanoseconds
+from ..settings import DEFAULTS, ENGINE, add_arguments, chosen
 from .dataset_to_bag import GT_DISPARITY, GT_NONOCC, GT_SCENE, LEFT_INFO, RIGHT_INFO
 from .datasets import FORMATS, DatasetError, find_scenes
 from .metrics import ErrorCounts, error_counts, total
@@ -409,9 +410,9 @@ def build_parser() -> argparse.ArgumentParser:
     sample.add_argument("--bundled-sample", action="store_true")
     sample.add_argument("--weights", default=None,
                         help="checkpoint to score (default: the bundled default weights)")
-    sample.add_argument("--device", default="auto")
-    sample.add_argument("--iterations", type=int, nargs="+", default=[8],
+    sample.add_argument("--iterations", type=int, nargs="+", default=[DEFAULTS["iterations"]],
                         help="GRU iterations at inference (several: one row each)")
+    add_arguments(sample, ENGINE, skip=("iterations",))
     sample.add_argument("--json", type=Path, default=None, help="also write the scores here")
     return parser
 
@@ -419,7 +420,8 @@ def build_parser() -> argparse.ArgumentParser:
 def compare_on_bundled_sample(args) -> int:
     """Print (and optionally save) the network-vs-SGBM table on the bundled pair."""
     try:
-        scores = compare(args.weights, args.device, args.iterations)
+        scores = compare(args.weights, args.iterations,
+                         **chosen(args, ENGINE, skip=("iterations",)))
     except (ValueError, RuntimeError) as error:
         print(f"evaluate: {error}", file=sys.stderr)
         return 1

@@ -37,9 +37,11 @@ from ..pipeline.bagio import (
 )
 from ..pipeline.errors import INFERENCE, MESSAGE, InputError
 from ..pipeline.stereo_set import OutputSettings, decode_stereo_set, emit_frame_outputs
-from ..pipeline.sync import DEFAULT_FUTURE_TOLERANCE_S, StampGate, StampSynchronizer
+from ..pipeline.sync import StampGate, StampSynchronizer
+from ..settings import DEFAULTS, ENGINE, OUTPUT, SYNC, add_arguments, chosen
 
 IMAGE = "sensor_msgs/msg/Image"
+COMPRESSED_IMAGE = "sensor_msgs/msg/CompressedImage"
 CAMERA_INFO = "sensor_msgs/msg/CameraInfo"
 NODE_NAME = "stereo_node"
 
@@ -54,18 +56,20 @@ class ReplayOptions:
     right_info_topic: str = "/stereo/right/camera_info"
     namespace: str = "/stereo"
     approximate: bool = False
-    slop: float = 0.01
-    queue_size: int = 10
-    future_stamp_tolerance: float = DEFAULT_FUTURE_TOLERANCE_S
+    slop: float = DEFAULTS["slop"]
+    queue_size: int = DEFAULTS["queue_size"]
+    future_stamp_tolerance: float = DEFAULTS["future_stamp_tolerance"]
     copy_inputs: bool = True
     storage: str = DEFAULT_STORAGE
-    max_disparity: float = 192.0
-    confidence_threshold: float = 0.0
+    max_disparity: float = DEFAULTS["max_disparity"]
+    confidence_threshold: float = DEFAULTS["confidence_threshold"]
     point_cloud: bool = True
     point_cloud_color: bool = True
-    min_depth: float = 0.0
-    max_depth: float = 100.0
-    decimation: int = 1
+    min_depth: float = DEFAULTS["point_cloud.min_depth"]
+    max_depth: float = DEFAULTS["point_cloud.max_depth"]
+    decimation: int = DEFAULTS["point_cloud.decimation"]
+    depth: bool = True
+    depth_encoding: str = DEFAULTS["depth.encoding"]
     confidence: bool = True
     color: bool = False
     progress: Optional[bool] = None
@@ -219,7 +223,9 @@ class _Replayer:
             confidence_threshold=options.confidence_threshold,
             point_cloud=options.point_cloud, point_cloud_color=options.point_cloud_color,
             min_depth=options.min_depth, max_depth=options.max_depth,
-            decimation=options.decimation, color=options.color, confidence=options.confidence)
+            decimation=options.decimation, depth=options.depth,
+            depth_encoding=options.depth_encoding, color=options.color,
+            confidence=options.confidence)
 
     def add(self, index: int, topic: str, message, log_time: int) -> None:
         """Feed one input message; process every set it completes.
@@ -258,23 +264,32 @@ class _Replayer:
             return
         summary.engine_ms.append((time.perf_counter() - decoded) * 1e3)
         self.writer.submit(lambda bag: self.write_outputs(
-            bag, outputs.copy_header(messages[0].header), left, camera, result, log_time,
-            started, (decoded - started) * 1e3))
+            bag, outputs.copy_header(messages[0].header), left, messages[2], camera, result,
+            log_time, started, (decoded - started) * 1e3))
 
-    def write_outputs(self, bag, header, left, camera, result, log_time, started, decode_ms):
+    def write_outputs(self, bag, header, left, left_info, camera, result, log_time, started,
+                      decode_ms):
         """Build the node's messages for one inferred pair and write them at ``log_time``."""
         emit_frame_outputs(
             lambda name, message: bag.write(self.options.output_topic(
                 f"{NODE_NAME}/{name}" if name == "inference_info" else name), log_time, message),
-            header, result, left, camera, self.output_settings, started=started,
+            header, result, left, left_info, camera, self.output_settings, started=started,
             decode_ms=decode_ms, dropped_frames=0)
         self.summary.processed += 1
         self.summary.latencies_ms.append((time.perf_counter() - started) * 1e3)
 
 
+def _compressed_if_only_that(reader, topic: str) -> str:
+    """Return ``topic``, or ``topic/compressed`` when the bag has only that compressed one."""
+    names = {connection.topic for connection in reader.connections}
+    return f"{topic}/compressed" if topic not in names and f"{topic}/compressed" in names \
+        else topic
+
+
 def _output_topics(options: ReplayOptions) -> set:
     return {options.output_topic(name) for name in (
-        "disparity", "points2", "disparity/color", "confidence", f"{NODE_NAME}/inference_info")}
+        "disparity", "depth", "depth/camera_info", "points2", "disparity/color", "confidence",
+        f"{NODE_NAME}/inference_info")}
 
 
 def _stream(reader, connections, index_of, copied, replayer, writer, summary, options) -> None:
@@ -312,10 +327,11 @@ def replay(input_bag, output_bag, engine, options: Optional[ReplayOptions] = Non
     summary = ReplaySummary()
     reader = open_reader(input_bag)
     try:
-        topics = options.input_topics()
+        topics = [_compressed_if_only_that(reader, topic) if index < 2 else topic
+                  for index, topic in enumerate(options.input_topics())]
         index_of = {connection.id: index for index, topic in enumerate(topics)
                     for connection in topic_connections(
-                        reader, topic, [IMAGE if index < 2 else CAMERA_INFO])}
+                        reader, topic, [IMAGE, COMPRESSED_IMAGE] if index < 2 else [CAMERA_INFO])}
         produced = _output_topics(options)
         copied = {c.topic for c in reader.connections
                   if options.copy_inputs and c.topic not in produced}
@@ -355,14 +371,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("output_bag", help="new rosbag2 folder for the results")
     engine = parser.add_argument_group("engine")
     engine.add_argument("--weights", default="", help="checkpoint; empty = bundled default")
-    engine.add_argument("--device", default="auto", help="auto, cpu, cuda or cuda:N")
-    engine.add_argument("--precision", default="fp32", help="fp32, fp16 or bf16")
-    engine.add_argument("--iterations", type=int, default=8, help="refinement iterations")
-    engine.add_argument("--max-disparity", type=int, default=192,
-                        help="largest disparity in input px (> 192 scales the input)")
-    engine.add_argument("--pgcp-every", type=int, default=3, help="PGCP every K iterations")
-    engine.add_argument("--upsample-mode", default="consistency_guided",
-                        help="consistency_guided or standard")
+    add_arguments(engine, ENGINE)
     engine.add_argument("--allow-random-weights", action="store_true",
                         help="run untrained weights when none exist (numbers are meaningless)")
     topics = parser.add_argument_group("topics")
@@ -375,41 +384,26 @@ def build_parser() -> argparse.ArgumentParser:
     sync = parser.add_argument_group("pairing")
     sync.add_argument("--approximate", action="store_true",
                       help="pair stamps that differ by less than --slop instead of exactly")
-    sync.add_argument("--slop", type=float, default=defaults.slop, help="seconds")
-    sync.add_argument("--queue-size", type=int, default=defaults.queue_size,
-                      help="messages kept per input while waiting for partners")
-    sync.add_argument("--future-stamp-tolerance", type=float,
-                      default=defaults.future_stamp_tolerance,
-                      help="seconds; inputs stamped further ahead of their log time are rejected")
+    add_arguments(sync, SYNC)
     out = parser.add_argument_group("output")
     out.add_argument("--no-copy-inputs", dest="copy_inputs", action="store_false",
                      help="do not copy the input bag's topics into the output")
     out.add_argument("--storage", choices=tuple(STORAGES), default=defaults.storage)
     out.add_argument("--no-point-cloud", dest="point_cloud", action="store_false")
     out.add_argument("--no-point-cloud-color", dest="point_cloud_color", action="store_false")
-    out.add_argument("--min-depth", type=float, default=defaults.min_depth, help="m")
-    out.add_argument("--max-depth", type=float, default=defaults.max_depth, help="m")
-    out.add_argument("--decimation", type=int, default=defaults.decimation,
-                     help="point cloud stride")
+    add_arguments(out, OUTPUT)
+    out.add_argument("--no-depth", dest="depth", action="store_false",
+                     help="do not write depth and depth/camera_info")
     out.add_argument("--no-confidence", dest="confidence", action="store_false")
     out.add_argument("--color", action="store_true", help="also write disparity/color")
-    out.add_argument("--confidence-threshold", type=float, default=0.0,
-                     help="pixels with lower confidence are written as invalid")
     return parser
 
 
 def options_from_args(args) -> ReplayOptions:
     """Map parsed arguments onto ReplayOptions, refusing inconsistent values."""
-    if args.approximate and not args.slop > 0:
-        raise ValueError(f"--slop must be > 0 seconds with --approximate, got {args.slop}")
     if not args.min_depth < args.max_depth:
         raise ValueError(f"--min-depth ({args.min_depth}) must be below --max-depth "
                          f"({args.max_depth})")
-    if args.decimation < 1 or args.queue_size < 1:
-        raise ValueError("--decimation and --queue-size must be at least 1")
-    if not args.future_stamp_tolerance > 0:
-        raise ValueError(f"--future-stamp-tolerance must be > 0 seconds, got "
-                         f"{args.future_stamp_tolerance}")
     return ReplayOptions(
         left_topic=args.left_topic, right_topic=args.right_topic,
         left_info_topic=args.left_info_topic, right_info_topic=args.right_info_topic,
@@ -419,19 +413,16 @@ def options_from_args(args) -> ReplayOptions:
         max_disparity=float(args.max_disparity),
         confidence_threshold=args.confidence_threshold, point_cloud=args.point_cloud,
         point_cloud_color=args.point_cloud_color, min_depth=args.min_depth,
-        max_depth=args.max_depth, decimation=args.decimation, confidence=args.confidence,
-        color=args.color)
+        max_depth=args.max_depth, decimation=args.decimation, depth=args.depth,
+        depth_encoding=args.depth_encoding, confidence=args.confidence, color=args.color)
 
 
 def build_engine(args):
     """Build the real StereoEngine (imported here so --help never loads torch)."""
     from ..inference import StereoEngine
 
-    return StereoEngine(
-        weights=args.weights, device=args.device, precision=args.precision,
-        iterations=args.iterations, max_disparity=args.max_disparity,
-        pgcp_every=args.pgcp_every, upsample_mode=args.upsample_mode,
-        allow_random_weights=args.allow_random_weights)
+    return StereoEngine(weights=args.weights, allow_random_weights=args.allow_random_weights,
+                        **chosen(args, ENGINE))
 
 
 def main(argv=None) -> int:

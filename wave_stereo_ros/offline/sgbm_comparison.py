@@ -43,14 +43,15 @@ def score_with_holes_as_zero(disparity: np.ndarray, ground_truth: np.ndarray) ->
             "epe": metrics["epe"], "density": density, "pixels": metrics["pixels"]}
 
 
-def compare(weights=None, device: str = "auto", iterations: Sequence[int] = (8,)) -> Dict:
+def compare(weights=None, iterations: Sequence[int] = (8,), **engine_settings) -> Dict:
     """Score the network (``weights``; None = bundled default) and SGBM on Motorcycle.
 
-    ``wave_stereo`` holds one row per entry of ``iterations`` (GRU iterations at inference).
+    ``wave_stereo`` holds one row per entry of ``iterations`` (GRU iterations at inference);
+    ``engine_settings`` (device, backend, network_scale, ...) go to the StereoEngine.
     """
     sample = load_motorcycle()
     rows = []
-    engine = StereoEngine(weights=weights, device=device)
+    engine = StereoEngine(weights=weights, **engine_settings)
     for count in iterations:
         engine.configure(iterations=count)
         started = time.perf_counter()

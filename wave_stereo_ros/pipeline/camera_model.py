@@ -10,6 +10,7 @@ the field and camera named, so no output can carry a non-finite f, T or disparit
 """
 
 from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
 
@@ -120,29 +121,41 @@ class StereoCamera:
         """cx_left − cx_right, subtracted from raw disparity as stereo_image_proc does."""
         return self.cx_left - self.cx_right
 
+    def depth_from_disparity(self, adjusted_disparity: np.ndarray, stride: int = 1,
+                             min_depth: float = 0.0, max_depth: float = float('inf'),
+                             out: Optional[np.ndarray] = None) -> np.ndarray:
+        """Depth z = fx·T/d' of every `stride`-th pixel, float32, in the baseline's unit.
+
+        A pixel with a non-positive or non-finite disparity, or a depth that is infinite or
+        outside [min_depth, max_depth], is NaN. `out` (for example a view into a point cloud)
+        receives the result instead of a new array.
+        """
+        disparity = adjusted_disparity[::stride, ::stride]
+        depth = np.empty(disparity.shape, np.float32) if out is None else out
+        with np.errstate(divide='ignore', invalid='ignore', over='ignore'):
+            np.divide(np.float32(self.fx * self.baseline), disparity, out=depth)
+            depth[~((disparity > 0) & np.isfinite(depth) & (depth >= min_depth)
+                    & (depth <= max_depth))] = np.nan
+        return depth
+
     def points_from_disparity(self, adjusted_disparity: np.ndarray, stride: int = 1,
                               channels: int = 3, min_depth: float = 0.0,
                               max_depth: float = float('inf')) -> np.ndarray:
         """Reproject every `stride`-th pixel to an (h, w, channels) float32 array, x, y, z first.
 
         x, y, z are in the baseline's unit; extra channels are left for the caller (a point
-        cloud's colour) so the cloud needs no second copy. Pixels with a non-positive or
-        non-finite disparity, or a depth that is infinite or outside [min_depth, max_depth],
-        come out as NaN in all three coordinates: z = fx·T/d', and x, y are z times the
-        per-column (u−cx)/fx and per-row (v−cy)/fy, so NaN in z carries over.
+        cloud's colour) so the cloud needs no second copy. z is :meth:`depth_from_disparity`,
+        and x, y are z times the per-column (u−cx)/fx and per-row (v−cy)/fy, so a NaN z (an
+        invalid pixel) makes the whole point NaN.
         """
-        disparity = adjusted_disparity[::stride, ::stride]
-        rows, cols = disparity.shape
+        rows, cols = adjusted_disparity[::stride, ::stride].shape
         u = np.arange(0, cols * stride, stride, dtype=np.float64)
         v = np.arange(0, rows * stride, stride, dtype=np.float64)
         x_per_z = ((u - self.cx_left) / self.fx).astype(np.float32)
         y_per_z = ((v - self.cy) / self.fy).astype(np.float32)
         points = np.empty((rows, cols, channels), dtype=np.float32)
-        depth = points[..., 2]
-        with np.errstate(divide='ignore', invalid='ignore', over='ignore'):
-            np.divide(np.float32(self.fx * self.baseline), disparity, out=depth)
-            depth[~((disparity > 0) & np.isfinite(depth) & (depth >= min_depth)
-                    & (depth <= max_depth))] = np.nan
+        depth = self.depth_from_disparity(adjusted_disparity, stride, min_depth, max_depth,
+                                          out=points[..., 2])
         np.multiply(x_per_z[None, :], depth, out=points[..., 0])
         np.multiply(y_per_z[:, None], depth, out=points[..., 1])
         return points

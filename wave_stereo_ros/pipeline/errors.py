@@ -4,6 +4,8 @@ ENCODING = 'encoding'
 """An image encoding the pipeline cannot read, or left and right in different ones."""
 IMAGE_LAYOUT = 'image_layout'
 """An image whose size, step and data length do not describe each other."""
+PAYLOAD = 'payload'
+"""A compressed image whose bytes do not decode (truncated or corrupt)."""
 IMAGE_SIZE = 'image_size'
 """Left and right, or image and camera_info, of different sizes."""
 CALIBRATION = 'calibration'

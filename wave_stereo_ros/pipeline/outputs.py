@@ -145,3 +145,44 @@ def inference_info(msg_header, result, *, decode_ms: float, point_cloud_ms: floa
         inference_ms=float(result.timings_ms.get('total', 0.0)),
         point_cloud_ms=float(point_cloud_ms), total_ms=float(total_ms),
         dropped_frames=int(dropped_frames))
+
+
+DEPTH_ENCODINGS = ('32FC1', '16UC1')
+"""REP 118 depth images: metres as float with NaN invalid, or millimetres with 0 invalid."""
+
+
+def depth_image(msg_header, disparity: np.ndarray, camera: StereoCamera, encoding: str, *,
+                min_depth: float = 0.0, max_depth: float = float('inf')):
+    """Build a REP 118 depth image (left camera, input size) from raw disparity.
+
+    Depth is z = f·T/d' of the point cloud, with the same validity: a pixel whose disparity is
+    invalid or whose depth is outside [min_depth, max_depth] is NaN in 32FC1 (metres, if the
+    baseline is) and 0 in 16UC1 (millimetres, where depths beyond 65.535 m are invalid too).
+    """
+    if encoding not in DEPTH_ENCODINGS:
+        raise ValueError(f'depth encoding must be one of {DEPTH_ENCODINGS}, got {encoding!r}')
+    depth = camera.depth_from_disparity(adjusted_disparity(disparity, camera), 1, min_depth,
+                                        max_depth)
+    if encoding == '32FC1':
+        return image_message(msg_header, depth, '32FC1')
+    with np.errstate(invalid='ignore'):
+        millimetres = np.rint(depth * 1000.0)
+        valid = millimetres <= np.iinfo(np.uint16).max
+    return image_message(msg_header, np.where(valid, millimetres, 0).astype(np.uint16), '16UC1')
+
+
+def camera_info_copy(msg_header, info):
+    """Copy a CameraInfo (rclpy or rosbags) into a rosbags one with ``msg_header``.
+
+    depth/camera_info is the left camera's: depth images are registered to the left view.
+    """
+    roi = info.roi
+    return message_class('sensor_msgs/msg/CameraInfo')(
+        header=msg_header, height=int(info.height), width=int(info.width),
+        distortion_model=str(info.distortion_model), d=np.asarray(info.d, np.float64),
+        k=np.asarray(info.k, np.float64), r=np.asarray(info.r, np.float64),
+        p=np.asarray(info.p, np.float64), binning_x=int(info.binning_x),
+        binning_y=int(info.binning_y),
+        roi=message_class('sensor_msgs/msg/RegionOfInterest')(
+            x_offset=int(roi.x_offset), y_offset=int(roi.y_offset), height=int(roi.height),
+            width=int(roi.width), do_rectify=bool(roi.do_rectify)))

@@ -14,9 +14,11 @@ from .image_codec import decode_image
 
 def decode_stereo_set(left_image, right_image, left_info, right_info):
     """Return (left RGB, right RGB, StereoCamera), refusing inconsistent sets with InputError."""
-    if left_image.encoding != right_image.encoding:
+    left_encoding = getattr(left_image, 'encoding', 'compressed')
+    right_encoding = getattr(right_image, 'encoding', 'compressed')
+    if left_encoding != right_encoding:
         raise InputError(
-            f'left image is {left_image.encoding!r} but right is {right_image.encoding!r}; '
+            f'left image is {left_encoding!r} but right is {right_encoding!r}; '
             'publish both rectified images in the same encoding', ENCODING)
     left = decode_image(left_image, 'left')
     right = decode_image(right_image, 'right')
@@ -48,23 +50,31 @@ class OutputSettings:
     min_depth: float = 0.0
     max_depth: float = float('inf')
     decimation: int = 1
+    depth: bool = False
+    depth_encoding: str = '32FC1'
     color: bool = False
     confidence: bool = False
 
 
 def emit_frame_outputs(emit: Callable[[str, object], None], msg_header, result, left_rgb,
-                       camera, settings: OutputSettings, *, started: float, decode_ms: float,
-                       dropped_frames: int) -> None:
+                       left_info, camera, settings: OutputSettings, *, started: float,
+                       decode_ms: float, dropped_frames: int) -> None:
     """Build one inferred frame's messages and hand each to ``emit(name, message)`` at once.
 
-    Names are the node's relative topics: 'disparity', 'points2', 'disparity/color',
-    'confidence' and 'inference_info'. The disparity goes first, so its consumers need not
-    wait for the point cloud; inference_info goes last, because it reports the total time
-    since ``started`` (a time.perf_counter() value).
+    Names are the node's relative topics: 'disparity', 'depth', 'depth/camera_info' (a copy
+    of ``left_info``), 'points2', 'disparity/color', 'confidence' and 'inference_info'. The
+    disparity and depth go first, so their consumers need not wait for the point cloud;
+    inference_info goes last, because it reports the total time since ``started`` (a
+    time.perf_counter() value).
     """
     disparity = thresholded_disparity(result, settings.confidence_threshold)
     search_range = outputs.DisparityRange(0.0, float(settings.max_disparity))
     emit('disparity', outputs.disparity_image(msg_header, disparity, camera, search_range))
+    if settings.depth:
+        emit('depth', outputs.depth_image(msg_header, disparity, camera, settings.depth_encoding,
+                                          min_depth=settings.min_depth,
+                                          max_depth=settings.max_depth))
+        emit('depth/camera_info', outputs.camera_info_copy(msg_header, left_info))
     cloud_started = time.perf_counter()
     if settings.point_cloud:
         emit('points2', outputs.point_cloud(

@@ -35,8 +35,6 @@ from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 from .errors import STAMP, InputError
 
 NANOSECONDS_PER_SECOND = 1_000_000_000
-DEFAULT_FUTURE_TOLERANCE_S = 1.0
-"""How far ahead of the clock a stamp may be, by default, in the node and in replay_bag."""
 
 
 def stamp_nanoseconds(msg: Any) -> int:

@@ -1,5 +1,7 @@
 """The stereo_node parameters: names, defaults, descriptions and ranges in one table.
 
+The engine, synchronisation and output settings come from :mod:`wave_stereo_ros.settings`,
+which the command-line tools read too; the parameters only the node has are declared here.
 config/stereo_node.yaml repeats the defaults for users to edit; a test keeps the two equal.
 """
 
@@ -8,7 +10,10 @@ from typing import Any, Dict, Mapping, Optional, Tuple
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 
-from wave_stereo_ros.pipeline.sync import DEFAULT_FUTURE_TOLERANCE_S
+from wave_stereo_ros import settings
+from wave_stereo_ros.settings import Setting
+
+from .stereo_inputs import IMAGE_TRANSPORTS
 
 
 @dataclass(frozen=True)
@@ -19,9 +24,19 @@ class ParameterSpec:
     default: Any
     description: str
     value_range: Optional[Tuple[float, float]] = None
+    choices: Tuple[str, ...] = ()
+
+    @classmethod
+    def of(cls, setting: Setting) -> 'ParameterSpec':
+        """Declare a shared setting as a parameter."""
+        return cls(setting.name, setting.default, setting.help, setting.limits, setting.choices)
 
     def descriptor(self) -> ParameterDescriptor:
-        """Return the descriptor rclpy enforces (type from the default, range if any)."""
+        """Return the descriptor rclpy enforces (type from the default, range if any).
+
+        ROS has no enumerated parameters, so choices are named in additional_constraints
+        and checked by :func:`cross_check`.
+        """
         descriptor = ParameterDescriptor(name=self.name, description=self.description)
         if self.value_range is not None and isinstance(self.default, int):
             descriptor.integer_range = [IntegerRange(
@@ -30,69 +45,56 @@ class ParameterSpec:
             descriptor.floating_point_range = [FloatingPointRange(
                 from_value=float(self.value_range[0]), to_value=float(self.value_range[1]),
                 step=0.0)]
+        if self.choices:
+            descriptor.additional_constraints = f'one of: {", ".join(self.choices)}'
         return descriptor
 
 
 PARAMETERS = (
     ParameterSpec('weights', '',
                   'Checkpoint path (.pth); empty loads the bundled default weights.'),
-    ParameterSpec('device', 'auto', 'Where the network runs: auto, cpu, cuda or cuda:N.'),
-    ParameterSpec('precision', 'fp32', 'Arithmetic precision: fp32, fp16 or bf16.'),
-    ParameterSpec('iterations', 8, 'Refinement iterations per frame (the paper uses 8).',
-                  (1, 32)),
-    ParameterSpec('max_disparity', 192,
-                  'Largest disparity in input pixels; above 192 the input is scaled down.',
-                  (16, 1024)),
-    ParameterSpec('pgcp_every', 3, 'Inject PGCP global context every K iterations; 0 = off.',
-                  (0, 32)),
-    ParameterSpec('upsample_mode', 'consistency_guided',
-                  'Final upsampling: consistency_guided or standard.'),
+    *(ParameterSpec.of(setting) for setting in settings.ENGINE),
     ParameterSpec('approximate_sync', False,
                   'Pair inputs whose stamps differ by less than slop instead of exactly.'),
-    ParameterSpec('slop', 0.01, 'Largest stamp spread of an approximate set, in seconds.',
-                  (0.0001, 1.0)),
-    ParameterSpec('queue_size', 10, 'Messages kept per input while waiting for partners.',
-                  (1, 100)),
-    ParameterSpec('future_stamp_tolerance', DEFAULT_FUTURE_TOLERANCE_S,
-                  'Inputs stamped more than this many seconds ahead of the node\'s clock are '
-                  'rejected, so they cannot stall synchronisation.', (0.001, 86400.0)),
+    *(ParameterSpec.of(setting) for setting in settings.SYNC),
     ParameterSpec('reliable_qos', False,
                   'Subscribe reliably (needed for bag playback) instead of SensorData QoS.'),
+    ParameterSpec('image_transport', 'raw', 'Subscribe to raw images, or to <image topic>'
+                  '/compressed (jpeg/png from image_transport\'s compressed plugin).',
+                  choices=IMAGE_TRANSPORTS),
     ParameterSpec('publish_point_cloud', True, 'Publish points2 while it has subscribers.'),
     ParameterSpec('point_cloud.use_color', True, 'Add the packed rgb field from the left image.'),
-    ParameterSpec('point_cloud.min_depth', 0.0, 'Points nearer than this (m) become NaN.',
-                  (0.0, 1000.0)),
-    ParameterSpec('point_cloud.max_depth', 100.0, 'Points farther than this (m) become NaN.',
-                  (0.0, 1000.0)),
-    ParameterSpec('point_cloud.decimation', 1, 'Keep every N-th row and column in the cloud.',
-                  (1, 16)),
-    ParameterSpec('confidence_threshold', 0.0,
-                  'Pixels whose confidence is below this are published as invalid.',
-                  (0.0, 1.0)),
+    *(ParameterSpec.of(setting) for setting in settings.OUTPUT),
 )
 DEFAULTS: Dict[str, Any] = {spec.name: spec.default for spec in PARAMETERS}
 
-ENGINE_CONSTRUCTION = ('weights', 'device', 'precision')
+ENGINE_CONSTRUCTION = ('weights',) + tuple(
+    s.name for s in settings.ENGINE if s.name not in settings.RUNTIME_ENGINE_SETTINGS)
 """Changing one of these builds a new engine."""
-ENGINE_SETTINGS = ('iterations', 'max_disparity', 'pgcp_every', 'upsample_mode')
+ENGINE_SETTINGS = settings.RUNTIME_ENGINE_SETTINGS
 """These go to engine.configure() between frames."""
-INPUT_SETTINGS = ('approximate_sync', 'slop', 'queue_size', 'future_stamp_tolerance',
-                  'reliable_qos')
+INPUT_SETTINGS = ('approximate_sync', *(s.name for s in settings.SYNC), 'reliable_qos',
+                  'image_transport')
 """Changing one of these re-creates the subscriptions and the synchroniser."""
 
 
-def cross_check(settings: Mapping[str, Any]) -> Optional[str]:
+def cross_check(values: Mapping[str, Any]) -> Optional[str]:
     """Return why a complete set of values is inconsistent, or None if it is fine.
 
-    Single values are already checked by their descriptors; this covers the relations.
+    Types and ranges are already checked by the descriptors; this covers choices and the
+    relations between values.
     """
-    near, far = settings['point_cloud.min_depth'], settings['point_cloud.max_depth']
+    for spec in PARAMETERS:
+        if spec.choices and values[spec.name] not in spec.choices:
+            return (f'{spec.name} must be one of {", ".join(spec.choices)}, '
+                    f'got {values[spec.name]!r}')
+    near, far = values['point_cloud.min_depth'], values['point_cloud.max_depth']
     if not near < far:
         return (f'point_cloud.min_depth ({near}) must be smaller than '
                 f'point_cloud.max_depth ({far})')
     return None
 
 
-def engine_arguments(settings: Mapping[str, Any]) -> Dict[str, Any]:
+def engine_arguments(values: Mapping[str, Any]) -> Dict[str, Any]:
     """Keyword arguments for StereoEngine built from the node's settings."""
-    return {name: settings[name] for name in ENGINE_CONSTRUCTION + ENGINE_SETTINGS}
+    return {name: values[name] for name in ENGINE_CONSTRUCTION + ENGINE_SETTINGS}

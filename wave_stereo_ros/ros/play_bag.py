@@ -23,7 +23,9 @@ from wave_stereo_ros.pipeline.bagio import BagError, deserialize, open_reader, r
 from wave_stereo_ros.pipeline.sync import stamp_nanoseconds
 
 STEREO_INPUTS = ('/stereo/left/image_rect', '/stereo/right/image_rect',
-                 '/stereo/left/camera_info', '/stereo/right/camera_info')
+                 '/stereo/left/camera_info', '/stereo/right/camera_info',
+                 '/stereo/left/image_rect/compressed', '/stereo/right/image_rect/compressed')
+"""The node's inputs, raw or compressed: those the bag has are waited for."""
 RELIABLE = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 
 
@@ -125,8 +127,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--expect', metavar='TOPIC',
                         help='DisparityImage topic that must answer every played left image, '
                         'e.g. /stereo/disparity')
-    parser.add_argument('--left-topic', default=STEREO_INPUTS[0],
-                        help='left image topic whose stamps --expect checks')
+    parser.add_argument('--left-topic', default=None,
+                        help='left image topic whose stamps --expect checks (default: '
+                             f'{STEREO_INPUTS[0]}, or its /compressed one if only that is in '
+                             'the bag)')
     parser.add_argument('--answer-timeout', type=float, default=300.0, metavar='SECONDS',
                         help='how long --expect waits for the last answer')
     return parser
@@ -150,9 +154,12 @@ def main(argv=None) -> int:
             player = Player(node, reader, args.topics,
                             (args.expect, 'stereo_msgs/msg/DisparityImage') if args.expect
                             else None)
-            player.wait_for_peers(STEREO_INPUTS + (args.left_topic,), args.wait_subscribers)
+            left_topic = args.left_topic or next(
+                (topic for topic in (STEREO_INPUTS[0], STEREO_INPUTS[4])
+                 if topic in player.publishers), STEREO_INPUTS[0])
+            player.wait_for_peers(STEREO_INPUTS + (left_topic,), args.wait_subscribers)
             started = time.monotonic()
-            played = player.play(args.rate, args.left_topic)
+            played = player.play(args.rate, left_topic)
         finally:
             reader.close()
         print(f'play_bag: published {len(played)} left images from {args.bag} in '

@@ -13,7 +13,7 @@ from typing import Callable, Optional
 
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
-from sensor_msgs.msg import CameraInfo, Image
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 
 from wave_stereo_ros.pipeline.errors import InputError
 from wave_stereo_ros.pipeline.sync import StampGate, StampSynchronizer
@@ -31,6 +31,19 @@ INPUTS = (
     ('left/camera_info', CameraInfo),
     ('right/camera_info', CameraInfo),
 )
+IMAGE_TRANSPORTS = ('raw', 'compressed')
+
+
+def subscribed_inputs(node: Node, transport: str):
+    """(topic, type) of the four inputs; images over `transport`, as image_transport names them.
+
+    The compressed topic is the *resolved* image topic plus "/compressed", so a remapping of
+    left/image_rect moves its compressed stream with it.
+    """
+    if transport == 'raw':
+        return INPUTS
+    return tuple((f'{node.resolve_topic_name(topic)}/compressed', CompressedImage)
+                 if msg_type is Image else (topic, msg_type) for topic, msg_type in INPUTS)
 
 
 def input_qos(reliable: bool, depth: int) -> QoSProfile:
@@ -94,7 +107,7 @@ class StereoInputs:
     def __init__(self, node: Node, on_set: Callable[..., None],
                  on_reject: Callable[[InputError], None], guard: CallbackGuard, *,
                  approximate: bool, slop: float, queue_size: int, reliable: bool,
-                 future_tolerance: float):
+                 future_tolerance: float, transport: str = 'raw'):
         """Subscribe to the relative input topics of `node` with the chosen sync policy."""
         self._node = node
         self._on_reject = on_reject
@@ -110,7 +123,7 @@ class StereoInputs:
             node.create_subscription(
                 msg_type, topic,
                 guard.wrap(f'{topic} subscription', partial(self._receive, index, topic)), qos)
-            for index, (topic, msg_type) in enumerate(INPUTS)]
+            for index, (topic, msg_type) in enumerate(subscribed_inputs(node, transport))]
 
     def _receive(self, index: int, topic: str, msg) -> None:
         now_ns = self._node.get_clock().now().nanoseconds

@@ -1,10 +1,17 @@
-"""stereo_node: synchronised rectified stereo in, DisparityImage and PointCloud2 out.
+"""stereo_node: synchronised rectified stereo in, disparity, depth and PointCloud2 out.
 
-Threading: subscription callbacks only put the newest complete set into a one-item slot;
-a single worker thread decodes, runs the engine and publishes. A set that is still waiting
-when a newer one arrives is dropped and counted, so latency stays bounded at any input rate.
-Messages are built by wave_stereo_ros.pipeline (shared with the offline tools) and
-published as CDR bytes.
+Threading: subscription callbacks only put the newest complete set into a one-item slot.
+An inference thread decodes it and runs the engine; an output thread builds and publishes
+the messages of the previous frame meanwhile, through a one-frame hand-over that makes the
+inference wait rather than pile results up. A set still waiting in the slot when a newer one
+arrives is dropped and counted, so latency stays bounded at any input rate. Messages are
+built by wave_stereo_ros.pipeline (shared with the offline tools) and published as CDR bytes.
+
+Parameters never wait for a frame: run-time engine settings are handed to
+``engine.configure``, which takes effect from the next frame; changing what the engine is
+built from (weights, device, precision, backend) builds the new engine on a thread of its
+own while the old one keeps serving, and a failed build is logged, reported on /diagnostics
+and undone (the parameters return to the serving engine's values).
 
 Robustness: every callback the node owns (subscriptions, the synchroniser hand-off, the
 diagnostics timer, the parameter callback) runs through a CallbackGuard, so no message or
@@ -13,20 +20,22 @@ counted on /diagnostics.
 """
 
 import argparse
+import queue
 import signal
 import sys
 import threading
 import time
-from typing import Any, Callable, Dict
+from typing import Any, Callable, Dict, Optional
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.utilities import remove_ros_args
-from sensor_msgs.msg import Image, PointCloud2
+from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 from stereo_msgs.msg import DisparityImage
 
 from wave_stereo_ros.msg import StereoInferenceInfo
@@ -90,8 +99,12 @@ class StereoNode(Node):
         self._settings: Dict[str, Any] = settings
         self._engine_factory = engine_factory
         self._engine = engine_factory(**engine_arguments(settings))
-        self._engine_lock = threading.Lock()
+        self._serving = {name: settings[name] for name in ENGINE_CONSTRUCTION}
+        self._target = self._serving  # what the serving engine, or the one being built, is
+        self._builder: Optional[threading.Thread] = None
+        self.engine_state = 'ready'
         self._slot = LatestSlot()
+        self._inferred: 'queue.Queue[Optional[tuple]]' = queue.Queue(maxsize=1)
         self._stats = FrameStats()
         self._guard = CallbackGuard(self.get_logger())
         self._last_logged: Dict[str, float] = {}
@@ -100,13 +113,17 @@ class StereoNode(Node):
 
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         self._disparity_pub = self.create_publisher(DisparityImage, 'disparity', reliable)
+        self._depth_pub = self.create_publisher(Image, 'depth', reliable)
+        self._depth_info_pub = self.create_publisher(CameraInfo, 'depth/camera_info', reliable)
         self._cloud_pub = self.create_publisher(PointCloud2, 'points2', reliable)
         self._color_pub = self.create_publisher(Image, 'disparity/color', reliable)
         self._confidence_pub = self.create_publisher(Image, 'confidence', reliable)
         self._info_pub = self.create_publisher(StereoInferenceInfo, '~/inference_info',
                                                reliable)
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', reliable)
-        self._output_pubs = {'disparity': self._disparity_pub, 'points2': self._cloud_pub,
+        self._output_pubs = {'disparity': self._disparity_pub, 'depth': self._depth_pub,
+                             'depth/camera_info': self._depth_info_pub,
+                             'points2': self._cloud_pub,
                              'disparity/color': self._color_pub,
                              'confidence': self._confidence_pub,
                              'inference_info': self._info_pub}
@@ -116,10 +133,16 @@ class StereoNode(Node):
             'parameter callback', self._on_set_parameters,
             lambda error: SetParametersResult(
                 successful=False, reason=f'internal error ({type(error).__name__}: {error})')))
+        self.add_post_set_parameters_callback(self._guard.wrap(
+            'post-set parameter callback', self._start_build))
         self.create_timer(DIAGNOSTICS_PERIOD_S,
                           self._guard.wrap('diagnostics timer', self._publish_diagnostics))
-        self._worker = threading.Thread(target=self._work, name='stereo_inference', daemon=True)
-        self._worker.start()
+        self._workers = [threading.Thread(target=self._infer_frames, name='stereo_inference',
+                                          daemon=True),
+                         threading.Thread(target=self._publish_frames, name='stereo_outputs',
+                                          daemon=True)]
+        for worker in self._workers:
+            worker.start()
         self.get_logger().info(
             f'ready: engine on {self._engine.device} ({self._engine.precision}), '
             f'{"approximate" if settings["approximate_sync"] else "exact"} sync via '
@@ -131,9 +154,10 @@ class StereoNode(Node):
         return self._slot.dropped
 
     def destroy_node(self):
-        """Stop the worker before the publishers it uses disappear."""
+        """Stop the workers before the publishers they use disappear."""
         self._slot.close()
-        self._worker.join(WORKER_JOIN_TIMEOUT_S)
+        for worker in self._workers:
+            worker.join(WORKER_JOIN_TIMEOUT_S)
         super().destroy_node()
 
     # Inputs -----------------------------------------------------------------------------
@@ -145,7 +169,8 @@ class StereoNode(Node):
                                        'rejecting message'),
             self._guard, approximate=settings['approximate_sync'], slop=settings['slop'],
             queue_size=settings['queue_size'], reliable=settings['reliable_qos'],
-            future_tolerance=settings['future_stamp_tolerance'])
+            future_tolerance=settings['future_stamp_tolerance'],
+            transport=settings['image_transport'])
 
     def _hand_off(self, left_image, right_image, left_info, right_info):
         """Pass the set to the worker; this runs under the synchroniser's lock."""
@@ -154,68 +179,129 @@ class StereoNode(Node):
     # Parameters -------------------------------------------------------------------------
 
     def _on_set_parameters(self, parameters) -> SetParametersResult:
-        """Apply a change only if it is consistent and the engine accepts it."""
+        """Apply a change only if it is consistent and the engine accepts it; never block."""
         changed = {parameter.name: parameter.value for parameter in parameters}
         candidate = {**self._settings, **changed}
         problem = cross_check(candidate)
         if problem is not None:
             return SetParametersResult(successful=False, reason=problem)
         try:
-            self._apply_to_engine(changed, candidate)
+            builder = self._apply_to_engine(changed, candidate)
         except Exception as error:  # any engine refusal becomes the rejection's reason
             return SetParametersResult(successful=False,
                                        reason=f'{type(error).__name__}: {error}')
         self._settings = candidate
+        if builder is not None:
+            self._builder = builder  # started once rclpy has stored the values
         if any(name in changed for name in INPUT_SETTINGS):
             self._inputs.destroy()
             self._inputs = self._subscribe(candidate)
         return SetParametersResult(successful=True)
 
-    def _apply_to_engine(self, changed: Dict[str, Any], candidate: Dict[str, Any]) -> None:
-        if any(name in changed for name in ENGINE_CONSTRUCTION):
-            engine = self._engine_factory(**engine_arguments(candidate))
-            with self._engine_lock:
-                self._engine = engine
-            return
+    def _apply_to_engine(self, changed: Dict[str, Any],
+                         candidate: Dict[str, Any]) -> Optional[threading.Thread]:
+        """Configure the serving engine; return a builder thread if a new engine is needed.
+
+        configure() only swaps the engine's settings, so it needs no lock against a running
+        inference: the frame in flight keeps the settings it started with.
+        """
+        construction = {name: candidate[name] for name in ENGINE_CONSTRUCTION}
+        rebuild = construction != self._target
+        builder = self._builder
+        if rebuild and builder is not None and (builder.ident is None or builder.is_alive()):
+            raise RuntimeError(
+                f'an engine for an earlier change of {"/".join(ENGINE_CONSTRUCTION)} is still '
+                'being built; set this again once /diagnostics shows engine_state "ready"')
         settings = {name: candidate[name] for name in ENGINE_SETTINGS if name in changed}
         if settings:
-            with self._engine_lock:
-                self._engine.configure(**settings)
+            self._engine.configure(**settings)
+        if not rebuild:
+            return None
+        self._target = construction
+        self.engine_state = f'building an engine for {construction}'
+        return threading.Thread(target=self._build_engine, args=(engine_arguments(candidate),),
+                                name='stereo_engine_builder', daemon=True)
 
-    # Worker -----------------------------------------------------------------------------
+    def _start_build(self, parameters) -> None:
+        """Start a prepared engine build, now that rclpy holds the new parameter values.
 
-    def _work(self):
+        Starting it earlier would let a build that fails at once set the values back before
+        rclpy stores them, leaving the parameters and the engine out of step.
+        """
+        builder = self._builder
+        if builder is not None and builder.ident is None:
+            builder.start()
+
+    def _build_engine(self, arguments: Dict[str, Any]) -> None:
+        """Build and swap in a new engine; on failure keep the old one and undo the change."""
+        serving = dict(self._serving)
+        try:
+            engine = self._engine_factory(**arguments)
+            # Run-time settings changed while it was being built apply to it too.
+            engine.configure(**{name: self._settings[name] for name in ENGINE_SETTINGS})
+        except Exception as error:  # a bad weights file, an unavailable device, ...
+            self.engine_state = (f'the last engine build failed ({type(error).__name__}: '
+                                 f'{error}); serving the previous engine')
+            self.get_logger().error(f'cannot build the engine for {arguments}: '
+                                    f'{type(error).__name__}: {error}; the previous engine '
+                                    f'keeps serving and {", ".join(serving)} are set back')
+            self._target = serving
+            self.set_parameters([Parameter(name, value=value) for name, value in serving.items()
+                                 if self._settings[name] != value])
+            return
+        self._engine = engine  # the next frame takes it; the old one goes with the last
+        self._serving = {name: arguments[name] for name in ENGINE_CONSTRUCTION}
+        self.engine_state = 'ready'
+        self.get_logger().info(f'engine rebuilt: {engine.device} ({engine.precision})')
+
+    # Workers ----------------------------------------------------------------------------
+
+    def _infer_frames(self):
+        """Inference thread: decode and infer each set, hand the result to the output thread."""
         while (item := self._slot.take()) is not None:
             try:
-                self._process(*item)
-            except Exception as error:  # whatever breaks one frame must not end the worker
-                if not self.context.ok():
-                    return  # shutting down: publishers are gone, nothing to report
-                self._skip(OUTPUT, f'building or publishing outputs failed '
-                                   f'({type(error).__name__}): {error}')
+                inferred = self._infer(*item)
+            except Exception as error:  # whatever breaks one frame must not end the thread
+                self._skip(OUTPUT, f'preparing the frame failed ({type(error).__name__}): {error}')
+                continue
+            if inferred is not None:
+                self._inferred.put(inferred)
+        self._inferred.put(None)
 
-    def _process(self, arrived, left_image, right_image, left_info, right_info):
+    def _infer(self, arrived, left_image, right_image, left_info, right_info):
         started = time.perf_counter()
-        settings = self._settings
         try:
             left, right, camera = decode_stereo_set(left_image, right_image, left_info,
                                                     right_info)
         except InputError as error:
             self._skip(error.kind, str(error))
-            return
+            return None
         decode_ms = (time.perf_counter() - started) * 1e3
         try:
-            with self._engine_lock:
-                result = self._engine.infer(left, right, color_order='rgb')
+            result = self._engine.infer(left, right, color_order='rgb')
         except Exception as error:  # engine failures (CUDA OOM too) skip the frame only
             self._skip(INFERENCE, f'inference failed ({type(error).__name__}): {error}')
-            return
+            return None
         if result.disparity.shape != left.shape[:2]:
             self._skip(OUTPUT, f'engine returned a {result.disparity.shape} disparity for a '
                                f'{left.shape[:2]} image; its results must be at the input '
                                'resolution')
-            return
+            return None
+        return arrived, started, decode_ms, left_image.header, left_info, left, camera, result
 
+    def _publish_frames(self):
+        """Output thread: build and publish each inferred frame's messages."""
+        while (item := self._inferred.get()) is not None:
+            try:
+                self._publish(*item)
+            except Exception as error:  # whatever breaks one frame must not end the thread
+                if not self.context.ok():
+                    continue  # shutting down: publishers are gone, nothing to report
+                self._skip(OUTPUT, f'building or publishing outputs failed '
+                                   f'({type(error).__name__}): {error}')
+
+    def _publish(self, arrived, started, decode_ms, header, left_info, left, camera, result):
+        settings = self._settings
         output_settings = OutputSettings(
             max_disparity=settings['max_disparity'],
             confidence_threshold=settings['confidence_threshold'],
@@ -225,11 +311,13 @@ class StereoNode(Node):
             min_depth=settings['point_cloud.min_depth'],
             max_depth=settings['point_cloud.max_depth'],
             decimation=settings['point_cloud.decimation'],
+            depth=self._depth_pub.get_subscription_count() > 0,
+            depth_encoding=settings['depth.encoding'],
             color=self._color_pub.get_subscription_count() > 0,
             confidence=self._confidence_pub.get_subscription_count() > 0)
         emit_frame_outputs(
             lambda name, message: self._output_pubs[name].publish(serialize(message)),
-            outputs.copy_header(left_image.header), result, left, camera, output_settings,
+            outputs.copy_header(header), result, left, left_info, camera, output_settings,
             started=started, decode_ms=decode_ms, dropped_frames=self._slot.dropped)
         self._stats.record_frame((time.monotonic() - arrived) * 1e3)
 
@@ -274,6 +362,7 @@ class StereoNode(Node):
             'callback_errors': str(self._guard.total),
             'last_callback_error': self._guard.last_error,
             'synchronizer_resets': str(self._inputs.resets),
+            'engine_state': self.engine_state,
             'device': str(self._engine.device),
             'precision': str(self._engine.precision),
             'synchronizer': self._inputs.implementation,
@@ -301,7 +390,8 @@ def _parse_command_line(args) -> None:
         prog='stereo_node', formatter_class=argparse.RawDescriptionHelpFormatter,
         description='WAVE-Stereo disparity and point clouds from rectified stereo.',
         epilog=f'inputs: {", ".join(topic for topic, _ in INPUTS)}\n'
-               'outputs: disparity, points2, disparity/color, confidence, '
+               'outputs: disparity, depth, depth/camera_info, points2, disparity/color, '
+               'confidence, '
                '~/inference_info, /diagnostics\n'
                f'parameters (--ros-args -p name:=value):\n{parameters}')
     parser.parse_args(remove_ros_args(args)[1:])

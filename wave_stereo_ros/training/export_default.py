@@ -154,7 +154,7 @@ def main(argv: Optional[List[str]] = None) -> int:
         record = export_weights(checkpoint, args.out, args.hardware)
         # The engine default (8) decides the bar; the training count is shown beside it.
         iterations = [8] + [n for n in [record.get("train_iters")] if n and n != 8]
-        scores = compare(args.out, device=args.device, iterations=iterations)
+        scores = compare(args.out, iterations, device=args.device)
     except (ValueError, CheckpointError, RuntimeError) as exc:
         print(f"export_default: error: {exc}", file=sys.stderr)
         return 1

@@ -1,0 +1,312 @@
+"""ONNX export of WAVE-Stereo at one size and setting (``ros2 run wave_stereo_ros export``).
+
+An export fixes what a runtime needs fixed: the network size (static shapes, H and W
+multiples of 32), the iterations (the loop is unrolled), the PGCP period and the upsampling
+mode. Beside ``MODEL.onnx`` it writes ``MODEL.json``: the weights' sha256, every setting,
+the opset, the torch/onnx versions, the input/output layout and, from the command line, the
+agreement with torch on a fixed input. The engine's onnxruntime/openvino backends export on
+demand into a cache keyed by those settings and the weights (:func:`cached_export`).
+"""
+
+import argparse
+import hashlib
+import json
+import os
+import sys
+import warnings
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Dict, Optional, Tuple
+
+import numpy as np
+import torch
+from torch import nn
+
+from ..model.config import UPSAMPLE_MODES, validate_iterations, validate_runtime
+from ..model.export_ops import fp32_anchors
+from ..settings import DEFAULTS
+from .confidence import confidence_mass
+from .preprocess import normalize_and_pad
+
+OPSET = 17
+INPUTS = ("left", "right")
+OUTPUTS = ("disparity", "confidence_mass")
+ANCHOR = "fp32_anchor"
+"""Third output: a scalar that keeps precision-sensitive parts fp32 (see keep_fp32)."""
+FORMAT = "wave_stereo_ros.onnx/1"
+
+
+@dataclass(frozen=True)
+class ExportSettings:
+    """What one exported model is specialised for (with the weights, its cache key)."""
+
+    height: int
+    width: int
+    iterations: int = DEFAULTS["iterations"]
+    pgcp_every: int = DEFAULTS["pgcp_every"]
+    upsample_mode: str = DEFAULTS["upsample_mode"]
+    preprocess: bool = True
+    opset: int = OPSET
+
+    def __post_init__(self):
+        """Reject settings no export can have, before any tracing starts."""
+        for side in (self.height, self.width):
+            if isinstance(side, bool) or not isinstance(side, int) or side < 32 or side % 32:
+                raise ValueError(f"network size must be multiples of 32 (>= 32), got "
+                                 f"{self.height}x{self.width}")
+        validate_iterations(self.iterations)
+        validate_runtime(self.pgcp_every, self.upsample_mode, 1.0)
+        if self.opset < 17:
+            raise ValueError(f"opset must be >= 17, got {self.opset}")
+
+    def name(self) -> str:
+        """File stem that spells out every setting, e.g. ``384x640_it8_pgcp3_cg_u8_op17``."""
+        mode = "cg" if self.upsample_mode == "consistency_guided" else "std"
+        inputs = "u8" if self.preprocess else "f32"
+        return (f"{self.height}x{self.width}_it{self.iterations}_pgcp{self.pgcp_every}_{mode}_"
+                f"{inputs}_op{self.opset}")
+
+
+class DeployedStereo(nn.Module):
+    """The network with its run-time settings fixed, as an export sees it.
+
+    Inputs ``left``/``right``: with ``preprocess``, uint8 1×H×W×3 RGB (numpy's layout;
+    /255 and ImageNet normalisation happen in the graph), otherwise the normalised
+    1×3×H×W floats of :func:`normalize_and_pad`. Outputs: ``disparity`` 1×1×H×W (px) and
+    ``confidence_mass`` 1×1×H/4×W/4 (:func:`confidence_mass`; the engine resizes it).
+    """
+
+    def __init__(self, model: nn.Module, settings: ExportSettings):
+        super().__init__()
+        self.model = model
+        self.settings = settings
+
+    def forward(self, left: torch.Tensor, right: torch.Tensor):
+        """Run the fixed-setting network on one pair."""
+        if self.settings.preprocess:
+            left = normalize_and_pad(left.permute(0, 3, 1, 2), (0, 0))
+            right = normalize_and_pad(right.permute(0, 3, 1, 2), (0, 0))
+        with fp32_anchors() as anchors:
+            pred = self.model(left, right, iterations=self.settings.iterations,
+                              pgcp_every=self.settings.pgcp_every,
+                              upsample_mode=self.settings.upsample_mode)
+        anchor = sum(x.float().mean() for x in anchors)
+        return pred.disparity, confidence_mass(pred.prob, pred.coarse_disparity), anchor
+
+
+def example_inputs(settings: ExportSettings, left: Optional[np.ndarray] = None,
+                   right: Optional[np.ndarray] = None):
+    """Torch inputs of the export's layout from uint8 H×W×3 images (zeros when not given)."""
+    shape = (settings.height, settings.width, 3)
+    pair = [np.zeros(shape, np.uint8) if image is None else image for image in (left, right)]
+    tensors = [torch.from_numpy(np.ascontiguousarray(image))[None] for image in pair]
+    if settings.preprocess:
+        return tuple(tensors)
+    return tuple(normalize_and_pad(t.permute(0, 3, 1, 2), (0, 0)) for t in tensors)
+
+
+def state_sha256(model: nn.Module) -> str:
+    """Hash of the network's parameters and buffers as they will be exported."""
+    digest = hashlib.sha256()
+    for name, tensor in model.state_dict().items():
+        digest.update(name.encode())
+        digest.update(tensor.detach().cpu().contiguous().numpy().tobytes())
+    return digest.hexdigest()
+
+
+def file_sha256(path) -> str:
+    """sha256 of a file, read in chunks."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            digest.update(chunk)
+    return digest.hexdigest()
+
+
+def export_onnx(model: nn.Module, path, settings: ExportSettings, weights_sha256: str,
+                **metadata) -> Dict:
+    """Write ``path`` (static-shape ONNX, checked with onnx.checker) and its metadata JSON.
+
+    Returns the metadata.
+
+    ``model`` must be on the CPU in fp32 (the engine's, BatchNorm already folded).
+    Extra keyword arguments are added to the metadata.
+    """
+    import onnx
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    traced = path.with_name(f".{path.stem}.traced.onnx")
+    deployed = DeployedStereo(model.eval(), settings).eval()
+    with torch.inference_mode(False), torch.no_grad(), warnings.catch_warnings():
+        # Tracing notes on shape checks and constants, and that the TorchScript exporter is
+        # the legacy one: static shapes are the point here, and it needs no onnxscript.
+        warnings.filterwarnings("ignore", category=torch.jit.TracerWarning)
+        warnings.filterwarnings("ignore", module="torch.onnx")
+        warnings.filterwarnings("ignore", message="You are using the legacy TorchScript")
+        torch.onnx.export(deployed, example_inputs(settings), str(traced), dynamo=False,
+                          opset_version=settings.opset, input_names=list(INPUTS),
+                          output_names=[*OUTPUTS, ANCHOR], do_constant_folding=True)
+    try:
+        fold_shapes(traced, path)
+    finally:
+        traced.unlink(missing_ok=True)
+    info = {
+        "format": FORMAT, "weights_sha256": weights_sha256, **asdict(settings),
+        "context_upsample_sigma": model.config.context_upsample_sigma,
+        "config": model.config.to_dict(),
+        "inputs": ("uint8 1xHxWx3 RGB" if settings.preprocess
+                   else "float32 1x3xHxW, /255 and ImageNet-normalised"),
+        "outputs": {"disparity": "float32 1x1xHxW px",
+                    "confidence_mass": "float32 1x1xH/4xW/4, resize bilinearly",
+                    ANCHOR: "float32 scalar, ignore (keeps the warp fp32 in OpenVINO)"},
+        "torch_version": torch.__version__, "onnx_version": onnx.__version__, **metadata,
+    }
+    metadata_path(path).write_text(json.dumps(info, indent=2) + "\n")
+    return info
+
+
+def fold_shapes(source: Path, target: Path) -> None:
+    """Fold the trace's shape arithmetic into constants so every tensor has a static shape.
+
+    The tracer records sizes as Shape/Gather chains; ONNX Runtime's basic (standard-ops
+    only) optimisation folds them for the fixed input size. Then onnx infers and records
+    every shape, and onnx.checker checks the result.
+    """
+    import onnx
+    import onnxruntime
+
+    options = onnxruntime.SessionOptions()
+    options.graph_optimization_level = onnxruntime.GraphOptimizationLevel.ORT_ENABLE_BASIC
+    options.optimized_model_filepath = str(target)
+    onnxruntime.InferenceSession(str(source), options, providers=["CPUExecutionProvider"])
+    folded = onnx.load(str(target))
+    used = {node.domain for node in folded.graph.node}
+    kept = [opset for opset in folded.opset_import if opset.domain in used]
+    del folded.opset_import[:]
+    folded.opset_import.extend(kept)
+    folded = onnx.shape_inference.infer_shapes(folded, strict_mode=True, data_prop=True)
+    onnx.checker.check_model(folded, full_check=True)
+    onnx.save(folded, str(target))
+
+
+def metadata_path(onnx_path) -> Path:
+    """Where the metadata JSON of an exported model lies."""
+    return Path(onnx_path).with_suffix(".json")
+
+
+def cache_root() -> Path:
+    """``$ROS_HOME/wave_stereo_ros`` when ROS_HOME is set, else the user's cache folder."""
+    if os.environ.get("ROS_HOME"):
+        return Path(os.environ["ROS_HOME"]) / "wave_stereo_ros"
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "wave_stereo_ros"
+
+
+def cached_export(model: nn.Module, settings: ExportSettings, root: Optional[Path] = None,
+                  weights_sha256: Optional[str] = None) -> Tuple[Path, bool]:
+    """Return (path of the ONNX model for these weights and settings, whether it was exported).
+
+    A model is written under a temporary name and renamed only once checked, with its
+    metadata, so an interrupted export is never mistaken for a cached one.
+    """
+    digest = weights_sha256 or state_sha256(model)
+    path = (root or cache_root()) / "onnx" / digest[:16] / f"{settings.name()}.onnx"
+    if path.is_file() and metadata_path(path).is_file():
+        return path, False
+    partial = path.with_name(f".{path.stem}.{os.getpid()}.onnx")
+    export_onnx(model, partial, settings, digest, weights_sha256_of="state_dict")
+    metadata_path(partial).replace(metadata_path(path))
+    partial.replace(path)
+    return path, True
+
+
+def compare_with_torch(model: nn.Module, onnx_path, settings: ExportSettings, left, right):
+    """Run the ONNX model with ONNX Runtime (CPU) and torch on one pair; return |Δ| stats."""
+    import onnxruntime
+
+    inputs = example_inputs(settings, left, right)
+    with torch.inference_mode():
+        expected = [t.numpy() for t in DeployedStereo(model.eval(), settings)(*inputs)[:2]]
+    session = onnxruntime.InferenceSession(str(onnx_path), providers=["CPUExecutionProvider"])
+    got = session.run(list(OUTPUTS), {n: t.numpy() for n, t in zip(INPUTS, inputs)})
+    report = {}
+    for name, ours, reference in zip(OUTPUTS, got, expected):
+        diff = np.abs(ours.astype(np.float64) - reference)
+        report[name] = {"max_abs": float(diff.max()), "mean_abs": float(diff.mean()),
+                        "within_0.01": float((diff <= 0.01).mean())}
+    return report
+
+
+def fixed_pair(height: int, width: int):
+    """Return the bundled Motorcycle pair resized (area) to the export size: the check input."""
+    import cv2
+
+    from ..offline.sample import load_motorcycle
+
+    sample = load_motorcycle()
+    return tuple(cv2.resize(image, (width, height), interpolation=cv2.INTER_AREA)
+                 for image in (sample.left_rgb, sample.right_rgb))
+
+
+def parse_size(text: str) -> Tuple[int, int]:
+    """``HxW`` → (H, W)."""
+    try:
+        height, width = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"size must be HxW, e.g. 384x640, got {text!r}")
+    return height, width
+
+
+def parse_args(argv=None):
+    """Read the command-line options."""
+    parser = argparse.ArgumentParser(prog="export", description=__doc__.splitlines()[0])
+    parser.add_argument("output", help="ONNX file to write (MODEL.json is written beside it)")
+    parser.add_argument("--weights", default="",
+                        help="checkpoint (.pth); empty = the bundled default weights")
+    parser.add_argument("--size", type=parse_size, default=(384, 640),
+                        help="network input HxW, multiples of 32 (default 384x640)")
+    parser.add_argument("--iterations", type=int, default=DEFAULTS["iterations"])
+    parser.add_argument("--pgcp-every", type=int, default=DEFAULTS["pgcp_every"])
+    parser.add_argument("--upsample-mode", choices=UPSAMPLE_MODES,
+                        default=DEFAULTS["upsample_mode"])
+    parser.add_argument("--opset", type=int, default=OPSET)
+    parser.add_argument("--float-inputs", action="store_true",
+                        help="take normalised float 1x3xHxW inputs instead of uint8 RGB")
+    parser.add_argument("--no-check", action="store_true",
+                        help="skip the agreement check with torch on Motorcycle")
+    return parser.parse_args(argv)
+
+
+def main(argv=None) -> int:
+    """Export one model, check it, report its agreement with torch."""
+    from .engine import load_network
+    from .errors import WeightsError
+
+    args = parse_args(argv)
+    try:
+        settings = ExportSettings(*args.size, args.iterations, args.pgcp_every,
+                                  args.upsample_mode, not args.float_inputs, args.opset)
+        model, weights_path = load_network(args.weights, allow_random_weights=False)
+    except (ValueError, WeightsError) as error:
+        print(f"export: {error}", file=sys.stderr)
+        return 2
+    info = export_onnx(model, args.output, settings, file_sha256(weights_path),
+                       weights=str(weights_path), weights_sha256_of="file")
+    print(f"wrote {args.output} and {metadata_path(args.output)} (opset {settings.opset}, "
+          f"{settings.height}x{settings.width}, {settings.iterations} iterations); "
+          f"onnx.checker passed")
+    if not args.no_check:
+        agreement = compare_with_torch(model, args.output, settings,
+                                       *fixed_pair(settings.height, settings.width))
+        info["agreement_with_torch"] = agreement
+        metadata_path(args.output).write_text(json.dumps(info, indent=2) + "\n")
+        for name, stats in agreement.items():
+            print(f"  {name}: max |Δ| {stats['max_abs']:.2e}, mean |Δ| {stats['mean_abs']:.2e}, "
+                  f"{100 * stats['within_0.01']:.3f}% within 0.01 (ONNX Runtime CPU vs torch, "
+                  f"Motorcycle)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
