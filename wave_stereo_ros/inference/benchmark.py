@@ -20,6 +20,7 @@ from torch.utils.flop_counter import FlopCounterMode
 
 from ..model import pgcp_schedule
 from ..model.stages import STAGES
+from ..settings import ENGINE, add_arguments
 from .engine import StereoEngine
 
 STAGE_LABELS = {
@@ -38,9 +39,7 @@ def parse_args(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--height", type=int, default=384)
     parser.add_argument("--width", type=int, default=640)
-    parser.add_argument("--iterations", type=int, default=8)
-    parser.add_argument("--device", default="auto")
-    parser.add_argument("--precision", default="fp32", choices=("fp32", "fp16", "bf16"))
+    add_arguments(parser, [s for s in ENGINE if s.name in ("iterations", "device", "precision")])
     parser.add_argument("--weights", default=None)
     parser.add_argument("--repeats", type=int, default=5, help="timed runs (after warm-up)")
     parser.add_argument("--warmup", type=int, default=1)
