@@ -40,8 +40,9 @@ def test_package_xml_is_a_valid_format_3_interface_package():
     assert 'rosidl_default_generators' in [d.name for d in manifest.buildtool_depends]
     runtime = {d.name for d in manifest.exec_depends}
     assert {'rclpy', 'sensor_msgs', 'stereo_msgs', 'std_msgs', 'diagnostic_msgs',
-            'message_filters', 'cv_bridge', 'python3-numpy', 'python3-opencv',
+            'message_filters', 'python3-numpy', 'python3-opencv',
             'rosidl_default_runtime'} <= runtime
+    assert 'cv_bridge' not in runtime  # nothing imports it: images are decoded with numpy/OpenCV
 
 
 def test_stereo_node_runs_the_way_ros2_run_finds_it(ros_executable):
@@ -162,7 +163,7 @@ def test_pip_wheel_installs_library_scripts_and_msg(tmp_path):
     subprocess.run([sys.executable, '-m', 'pip', '--python', venv_python, 'install', '--quiet',
                     '--no-deps', wheel], check=True, timeout=300, env=env)
     code = ('import wave_stereo_ros.pipeline.typestore as t;'
-            'print(t.TYPESTORE.types[t.INFERENCE_INFO].__name__);'
+            'print(t.typestore().types[t.INFERENCE_INFO].__name__);'
             'print(t.__file__)')
     result = subprocess.run([venv_python, '-c', code], capture_output=True, text=True,
                             cwd=tmp_path, env=env, timeout=120)

@@ -126,8 +126,11 @@ def test_bf16_on_cpu_runs_close_to_fp32():
                                    iterations=1).infer(left, right)
     assert bf16.precision == "bf16"
     both = ~np.isnan(fp32.disparity) & ~np.isnan(bf16.disparity)
-    assert both.mean() > 0.9
-    assert np.median(np.abs(fp32.disparity - bf16.disparity)[both]) < 2.0
+    assert both.mean() > 0.99
+    gap = np.abs(fp32.disparity - bf16.disparity)[both]
+    assert np.abs(fp32.disparity[both]).mean() > 10  # a flat map would not pass below
+    assert np.median(gap) < 0.05  # measured: 0.010 px
+    assert (gap < 1.0).mean() > 0.99  # measured: 99.8 %
 
 
 def test_refuses_random_weights_unless_allowed(tmp_path, monkeypatch):
@@ -254,3 +257,21 @@ def test_guided_upsampling_keeps_a_depth_edge_on_the_image_edge():
     result = engine.infer(left, left)
     assert result.disparity.shape == (h, w) and result.network_size == (32, 48)
     np.testing.assert_allclose(result.disparity, 24.0, atol=1e-3)
+
+
+def test_confidence_ranks_pixels_by_error_on_the_bundled_sample():
+    """Confidence means something: its upper half is clearly more accurate than its lower half."""
+    from wave_stereo_ros.offline.sgbm_comparison import load_motorcycle
+
+    sample = load_motorcycle()
+    result = StereoEngine(device="cpu", network_scale=0.5).infer(sample.left_rgb,
+                                                                 sample.right_rgb)
+    known = np.isfinite(sample.disparity) & np.isfinite(result.disparity)
+    error = np.abs(result.disparity - sample.disparity)[known]
+    confidence = result.confidence[known]
+    confident = confidence >= np.median(confidence)
+    bad3 = [100 * np.mean(error[half] > 3) for half in (confident, ~confident)]
+    epe = [error[half].mean() for half in (confident, ~confident)]
+    # Measured with the bundled weights: bad-3 34.4 % against 44.3 %, EPE 3.90 against 5.06 px.
+    assert bad3[0] < bad3[1] - 5, bad3
+    assert epe[0] < epe[1] - 0.5, epe

@@ -71,7 +71,7 @@ def test_rosbags_and_rclpy_read_each_others_cdr(package_prefix):
     from wave_stereo_ros.pipeline import typestore
 
     # The node publishes rosbags-built CDR bytes as this message type, and bags hold them.
-    built = rosbags_message(typestore.TYPESTORE, typestore.INFERENCE_INFO)
+    built = rosbags_message(typestore.typestore(), typestore.INFERENCE_INFO)
     from_rosbags = deserialize_message(typestore.serialize(built), StereoInferenceInfo)
     assert {name: getattr(from_rosbags, name) for name in FIELDS} == FIELDS
     assert from_rosbags.header.frame_id == FRAME_ID
@@ -82,9 +82,9 @@ def test_rosbags_and_rclpy_read_each_others_cdr(package_prefix):
 
 
 def test_rosbags_type_hash_matches_the_generated_description(package_prefix):
-    from wave_stereo_ros.pipeline.typestore import INFERENCE_INFO, TYPESTORE
+    from wave_stereo_ros.pipeline.typestore import INFERENCE_INFO, typestore
 
     description = package_prefix / 'share' / PACKAGE / 'msg' / 'StereoInferenceInfo.json'
     hashes = {entry['type_name']: entry['hash_string']
               for entry in json.loads(description.read_text())['type_hashes']}
-    assert TYPESTORE.hash_rihs01(INFERENCE_INFO) == hashes[INFERENCE_INFO]
+    assert typestore().hash_rihs01(INFERENCE_INFO) == hashes[INFERENCE_INFO]

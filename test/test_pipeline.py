@@ -181,12 +181,12 @@ def test_inference_info_matches_the_generated_interface():
     from ament_index_python.packages import get_package_share_directory
 
     from wave_stereo_ros.inference.result import StereoResult
-    from wave_stereo_ros.pipeline.typestore import INFERENCE_INFO, TYPESTORE
+    from wave_stereo_ros.pipeline.typestore import INFERENCE_INFO, typestore
 
     share = get_package_share_directory('wave_stereo_ros')
     with open(f'{share}/msg/StereoInferenceInfo.json') as description:
         rosidl_hash = json.load(description)['type_hashes'][0]['hash_string']
-    assert TYPESTORE.hash_rihs01(INFERENCE_INFO) == rosidl_hash
+    assert typestore().hash_rihs01(INFERENCE_INFO) == rosidl_hash
 
     result = StereoResult(disparity=np.zeros((2, 2), np.float32),
                           confidence=np.ones((2, 2), np.float32), network_size=(96, 160),
@@ -253,3 +253,21 @@ def test_corrupt_or_unknown_compressed_images_are_refused_by_kind(format_text, d
     with pytest.raises(InputError, match=text) as refused:
         decode_image(compressed(np.frombuffer(data, np.uint8), format_text), 'left')
     assert refused.value.kind == kind and str(refused.value).startswith('left: ')
+
+
+def test_the_type_store_is_built_on_first_use_not_at_import():
+    import subprocess
+    import sys
+
+    code = (
+        "from wave_stereo_ros.pipeline import typestore\n"
+        "def missing(name):\n"
+        "    raise FileNotFoundError(name + '.msg not found')\n"
+        "typestore._message_definition = missing\n"
+        "from wave_stereo_ros.pipeline import bagio, image_codec, outputs, stereo_set, sync\n"
+        "print('imported')\n"
+        "typestore.message_class('sensor_msgs/msg/Image')\n")
+    result = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                            timeout=120)
+    assert result.stdout.strip() == 'imported', result.stderr
+    assert 'FileNotFoundError: StereoInferenceInfo.msg not found' in result.stderr

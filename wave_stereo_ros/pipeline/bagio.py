@@ -15,7 +15,6 @@ from rosbags.serde import SerdeError
 from rosbags.typesys import TypesysError
 
 from . import typestore
-from .typestore import TYPESTORE, serialize
 
 BAG_VERSION = 9
 STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
@@ -107,7 +106,7 @@ class BagWriter:
             msgdef = digest = None
         try:
             self._connections[topic] = self._writer.add_connection(
-                topic, typename, typestore=TYPESTORE, msgdef=msgdef, rihs01=digest,
+                topic, typename, typestore=typestore.typestore(), msgdef=msgdef, rihs01=digest,
                 offered_qos_profiles=list(qos))
         except (TypesysError, KeyError, WriterError) as error:
             raise BagError(
@@ -130,7 +129,7 @@ class BagWriter:
     def write(self, topic: str, timestamp_ns: int, message) -> None:
         """Serialise a rosbags message and write it, registering its topic if new."""
         self.add_topic(topic, message.__msgtype__)
-        self.write_raw(topic, timestamp_ns, serialize(message))
+        self.write_raw(topic, timestamp_ns, typestore.serialize(message))
 
     def close(self) -> None:
         """Write the index and metadata.yaml; safe to call more than once."""

@@ -1,5 +1,10 @@
-"""A rosbags type store that knows ROS 2 Jazzy and this package's own interfaces."""
+"""A rosbags type store that knows ROS 2 Jazzy and this package's own interfaces.
 
+It is built on first use, not at import: building reads msg/StereoInferenceInfo.msg, and a
+missing install must not make every module of pipeline/ fail to import.
+"""
+
+import functools
 import sys
 from pathlib import Path
 
@@ -34,26 +39,24 @@ def _message_definition(name: str) -> str:
         '(colcon build or pip install) so its msg/ folder is installed')
 
 
-def _build_typestore():
+@functools.cache
+def typestore():
+    """Return Jazzy's standard messages plus wave_stereo_ros/msg/StereoInferenceInfo."""
     store = get_typestore(Stores.ROS2_JAZZY)
     store.register(get_types_from_msg(_message_definition('StereoInferenceInfo'), INFERENCE_INFO))
     return store
 
 
-TYPESTORE = _build_typestore()
-"""Jazzy's standard messages plus wave_stereo_ros/msg/StereoInferenceInfo."""
-
-
 def message_class(typename: str):
     """Return the rosbags dataclass for a ROS type name such as 'sensor_msgs/msg/Image'."""
-    return TYPESTORE.types[typename]
+    return typestore().types[typename]
 
 
 def serialize(message) -> bytes:
     """CDR-encode a rosbags message, as DDS and rosbag2 carry it."""
-    return bytes(TYPESTORE.serialize_cdr(message, message.__msgtype__))
+    return bytes(typestore().serialize_cdr(message, message.__msgtype__))
 
 
 def deserialize(raw, typename: str):
     """Decode CDR bytes into the rosbags dataclass of `typename`."""
-    return TYPESTORE.deserialize_cdr(bytes(raw), typename)
+    return typestore().deserialize_cdr(bytes(raw), typename)
