@@ -116,6 +116,11 @@ def test_round_trip_metrics_equal_the_constructed_errors(format, tmp_path, capsy
     pngs = sorted(path.name for path in files_dir.glob("*.png"))
     assert len(pngs) == 2 * len(names) + 1 and "per_frame_error.png" in pngs
     assert all((files_dir / name).stat().st_size > 100 for name in pngs)
+    import cv2
+
+    error_map = cv2.imread(str(files_dir / [n for n in pngs if n.endswith("_error.png")][0]))
+    frame_width = ground_truth().shape[1]
+    assert error_map.shape[1] > frame_width + 40  # the frame plus its colour bar and labels
 
 
 @pytest.mark.parametrize("storage", ["sqlite3", "mcap"])

@@ -39,7 +39,13 @@ from .dataset_to_bag import GT_DISPARITY, GT_NONOCC, GT_SCENE, LEFT_INFO, RIGHT_
 from .datasets import FORMATS, DatasetError, find_scenes
 from .metrics import ErrorCounts, error_counts, total
 from .sgbm_comparison import compare, format_table
-from .visualize import colourise_disparity, colourise_error, plot_per_frame, write_png
+from .visualize import (
+    ERROR_SCALE_PX,
+    colourise_disparity,
+    colourise_error,
+    plot_per_frame,
+    write_figure,
+)
 
 DISPARITY_IMAGE = "stereo_msgs/msg/DisparityImage"
 IMAGE = "sensor_msgs/msg/Image"
@@ -232,7 +238,8 @@ class _Evaluator:
             prediction, gt, nonocc if region is None else nonocc & region)
         self.scores.append(FrameScore(stamp, scene, counts, noc, missing))
         if self.images_written < self.options.max_images:
-            self._pictures(len(self.scores) - 1, scene or str(stamp), prediction, gt, region)
+            self._pictures(len(self.scores) - 1, scene or str(stamp), prediction, gt, region,
+                           counts)
 
     def _region(self, shape) -> Optional[np.ndarray]:
         if self.options.roi is None:
@@ -242,15 +249,22 @@ class _Evaluator:
         region[y:y + height, x:x + width] = True
         return region
 
-    def _pictures(self, index: int, label: str, prediction, gt, region) -> None:
+    def _pictures(self, index: int, label: str, prediction, gt, region, counts) -> None:
         known = gt[np.isfinite(gt)]
         low, high = (float(known.min()), float(known.max())) if known.size else (0.0, 1.0)
         stem = f"{index:05d}_{label.replace('/', '_')}"
         evaluated = np.isfinite(gt) if region is None else np.isfinite(gt) & region
-        write_png(self.output / f"{stem}_disparity.png",
-                  colourise_disparity(prediction, low, high))
-        write_png(self.output / f"{stem}_error.png",
-                  colourise_error(np.abs(prediction - gt), evaluated))
+        m = counts.metrics()
+        scores = (f"EPE {m['epe']:.2f} px, bad-1 {m['bad1']:.1f} %, bad-3 {m['bad3']:.1f} %, "
+                  f"D1 {m['d1']:.1f} %, density {m['density']:.1f} %")
+        write_figure(self.output / f"{stem}_disparity.png",
+                     colourise_disparity(prediction, low, high), "turbo", low, high,
+                     "disparity (px)", f"{label}: predicted disparity (black = invalid)\n{scores}")
+        write_figure(self.output / f"{stem}_error.png",
+                     colourise_error(np.abs(prediction - gt), evaluated), "inferno", 0.0,
+                     ERROR_SCALE_PX, "|error| (px)",
+                     f"{label}: |prediction - ground truth| (white = hole, black = not scored)"
+                     f"\n{scores}")
         self.images_written += 1
 
 

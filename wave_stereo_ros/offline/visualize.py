@@ -28,20 +28,43 @@ def colourise_error(error: np.ndarray, evaluated: np.ndarray) -> np.ndarray:
     return rgb
 
 
-def write_png(path: Path, rgb: np.ndarray) -> None:
-    """Write an RGB array as PNG, failing loudly if OpenCV cannot."""
-    if not cv2.imwrite(str(path), np.ascontiguousarray(rgb[..., ::-1])):
-        raise OSError(f"cannot write {path}")
-
-
-def plot_per_frame(path: Path, labels: Sequence[str], epe: Sequence[float],
-                   bad3: Sequence[float], d1: Sequence[float]) -> None:
-    """Plot EPE (left axis) and bad-3 / D1 (right axis) per frame with matplotlib's Agg backend."""
+def _pyplot():
     import matplotlib
 
     matplotlib.use("Agg")
     from matplotlib import pyplot
 
+    return pyplot
+
+
+def write_figure(path: Path, rgb: np.ndarray, colour_map: str, low: float, high: float,
+                 unit: str, title: str) -> None:
+    """Write a colourised map as PNG with a colour bar in ``unit`` and ``title`` above it.
+
+    ``colour_map`` is matplotlib's name of the map ``rgb`` was drawn with ("turbo" for
+    disparity, "inferno" for error: OpenCV's maps of the same names), so the bar reads true.
+    """
+    pyplot = _pyplot()
+    from matplotlib import cm, colors
+
+    height, width = rgb.shape[:2]
+    figure, axis = pyplot.subplots(figsize=(width / 100 + 1.6, height / 100 + 0.7), dpi=100)
+    try:
+        axis.imshow(rgb, interpolation="nearest")
+        axis.set_axis_off()
+        axis.set_title(title, fontsize=8)
+        bar = figure.colorbar(cm.ScalarMappable(colors.Normalize(low, high), colour_map),
+                              ax=axis, fraction=0.04, pad=0.02)
+        bar.set_label(unit)
+        figure.savefig(path, dpi=100, bbox_inches="tight")
+    finally:
+        pyplot.close(figure)
+
+
+def plot_per_frame(path: Path, labels: Sequence[str], epe: Sequence[float],
+                   bad3: Sequence[float], d1: Sequence[float]) -> None:
+    """Plot EPE (left axis) and bad-3 / D1 (right axis) per frame with matplotlib's Agg backend."""
+    pyplot = _pyplot()
     frames = np.arange(len(labels))
     figure, epe_axis = pyplot.subplots(figsize=(max(6.0, 0.25 * len(labels)), 4.0))
     try:
