@@ -276,3 +276,16 @@ def test_bundled_sample_and_a_results_bag_exclude_each_other(tmp_path, capsys):
         assert stop.value.code == 2
     err = capsys.readouterr().err
     assert "not both" in err and "RESULTS_BAG is required" in err
+
+
+def test_evaluate_help_and_bag_scoring_do_not_load_torch():
+    import subprocess
+    import sys
+
+    code = ("import sys\n"
+            "from wave_stereo_ros.offline import evaluate\n"
+            "evaluate.build_parser().format_help()\n"
+            "print(sorted(m for m in ('torch', 'timm') if m in sys.modules))\n")
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                            timeout=120)
+    assert result.stdout.strip() == "[]", result.stdout + result.stderr

@@ -1,7 +1,7 @@
 """``evaluate RESULTS_BAG``: score replayed disparity against ground truth, per frame and in total.
 
 ``evaluate --bundled-sample`` instead scores the engine's weights and OpenCV StereoSGBM side
-by side on the bundled Motorcycle pair (:mod:`.sgbm_comparison`), the check of the default
+by side on the bundled Motorcycle pair (:mod:`.bundled_sample`), the check of the default
 weights.
 
 Ground truth comes from a topic (``--gt-topic``, in the results bag or ``--gt-bag``) matched by
@@ -34,11 +34,10 @@ from tqdm import tqdm
 
 from ..pipeline.bagio import BagError, deserialize, open_reader, read_messages, topic_connections
 from ..pipeline.sync import stamp_nanoseconds
-from ..settings import DEFAULTS, ENGINE, add_arguments, chosen
+from .bundled_sample import add_sample_arguments, compare_on_bundled_sample
 from .dataset_to_bag import GT_DISPARITY, GT_NONOCC, GT_SCENE, LEFT_INFO, RIGHT_INFO
 from .datasets import FORMATS, DatasetError, find_scenes
 from .metrics import ErrorCounts, error_counts, total
-from .sgbm_comparison import compare, format_table
 from .visualize import (
     ERROR_SCALE_PX,
     colourise_disparity,
@@ -417,33 +416,8 @@ def build_parser() -> argparse.ArgumentParser:
                         help="score only this region of interest")
     parser.add_argument("--max-images", type=int, default=defaults.max_images,
                         help="write disparity/error PNGs for the first N frames")
-    sample = parser.add_argument_group(
-        "bundled sample", "--bundled-sample scores the network and OpenCV StereoSGBM side by "
-        "side on the bundled Motorcycle pair (500x741, every pixel with ground truth, holes "
-        "scored as disparity 0) instead of a results bag")
-    sample.add_argument("--bundled-sample", action="store_true")
-    sample.add_argument("--weights", default=None,
-                        help="checkpoint to score (default: the bundled default weights)")
-    sample.add_argument("--iterations", type=int, nargs="+", default=[DEFAULTS["iterations"]],
-                        help="GRU iterations at inference (several: one row each)")
-    add_arguments(sample, ENGINE, skip=("iterations",))
-    sample.add_argument("--json", type=Path, default=None, help="also write the scores here")
+    add_sample_arguments(parser)
     return parser
-
-
-def compare_on_bundled_sample(args) -> int:
-    """Print (and optionally save) the network-vs-SGBM table on the bundled pair."""
-    try:
-        scores = compare(args.weights, args.iterations,
-                         **chosen(args, ENGINE, skip=("iterations",)))
-    except (ValueError, RuntimeError) as error:
-        print(f"evaluate: {error}", file=sys.stderr)
-        return 1
-    print("Middlebury 2014 Motorcycle, 500x741, all pixels with ground truth, holes = 0")
-    print(format_table(scores))
-    if args.json is not None:
-        args.json.write_text(json.dumps(scores, indent=2) + "\n")
-    return 0
 
 
 def main(argv=None) -> int:
