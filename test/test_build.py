@@ -173,3 +173,16 @@ def test_pip_wheel_installs_library_scripts_and_msg(tmp_path):
     assert Path(module_file).is_relative_to(venv)
     for name in console_scripts():
         assert os.access(venv / 'bin' / name, os.X_OK)
+
+
+def test_readme_is_short_and_its_documentation_links_resolve():
+    import re
+
+    readme = (REPO / 'README.md').read_text()
+    assert len(readme) < 8000  # set-up, quick start and links; the reference lives in docs/
+    assert 'make demo' in readme and 'make test' in readme
+    links = re.findall(r'\]\((docs/[^)]+)\)', readme)
+    assert {'docs/node.md', 'docs/offline.md', 'docs/training.md', 'docs/deployment.md',
+            'docs/architecture.md'} <= set(links)
+    for link in links:
+        assert (REPO / link).is_file(), link
