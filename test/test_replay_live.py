@@ -58,8 +58,9 @@ def test_bag_played_to_the_node_comes_back_as_replay_writes_it(tmp_path, context
             received.append(raw)
 
     sink.create_subscription(DisparityImage, "/stereo/disparity", record, RELIABLE, raw=True)
-    # A third of the recorded 10 Hz leaves the worker idle between pairs, so none is dropped.
-    player = spawn([ros_executable("play_bag"), input_bag, "--rate", "0.3",
+    # A tenth of the recorded 10 Hz (a pair a second) leaves the node idle between pairs even on
+    # a cold first frame, so none is dropped.
+    player = spawn([ros_executable("play_bag"), input_bag, "--rate", "0.1",
                     "--expect", "/stereo/disparity", "--answer-timeout", str(TIMEOUT)])
     assert player.wait(3 * TIMEOUT) == 0, player.output()
     assert f"answered {FRAMES} of {FRAMES} left images" in player.output()
