@@ -43,12 +43,19 @@ class Setting:
 
     def problem(self, value) -> Optional[str]:
         """Say why ``value`` is not allowed, or return None."""
-        if self.choices and value not in self.choices:
-            return f"{self.name} must be one of {', '.join(self.choices)}, got {value!r}"
+        if self.choices:
+            return choice_problem(self.name, self.choices, value)
         if self.limits is not None and not self.limits[0] <= value <= self.limits[1]:
             return (f"{self.name} must be in {self.limits[0]:g}..{self.limits[1]:g}, "
                     f"got {value!r}")
         return None
+
+
+def choice_problem(name: str, choices: Sequence[str], value) -> Optional[str]:
+    """Say why ``value`` is not one of ``choices``, or return None (node and tools alike)."""
+    if value in choices:
+        return None
+    return f"{name} must be one of {', '.join(choices)}, got {value!r}"
 
 
 ENGINE = (

@@ -31,6 +31,7 @@ from ..pipeline.bagio import (
     BagError,
     BagWriter,
     deserialize,
+    image_topic,
     open_reader,
     read_messages,
     topic_connections,
@@ -279,13 +280,6 @@ class _Replayer:
         self.summary.latencies_ms.append((time.perf_counter() - started) * 1e3)
 
 
-def _compressed_if_only_that(reader, topic: str) -> str:
-    """Return ``topic``, or ``topic/compressed`` when the bag has only that compressed one."""
-    names = {connection.topic for connection in reader.connections}
-    return f"{topic}/compressed" if topic not in names and f"{topic}/compressed" in names \
-        else topic
-
-
 def _output_topics(options: ReplayOptions) -> set:
     return {options.output_topic(name) for name in (
         "disparity", "depth", "depth/camera_info", "points2", "disparity/color", "confidence",
@@ -327,7 +321,8 @@ def replay(input_bag, output_bag, engine, options: Optional[ReplayOptions] = Non
     summary = ReplaySummary()
     reader = open_reader(input_bag)
     try:
-        topics = [_compressed_if_only_that(reader, topic) if index < 2 else topic
+        names = [connection.topic for connection in reader.connections]
+        topics = [image_topic(names, topic) if index < 2 else topic
                   for index, topic in enumerate(options.input_topics())]
         index_of = {connection.id: index for index, topic in enumerate(topics)
                     for connection in topic_connections(

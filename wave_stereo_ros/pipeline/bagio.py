@@ -53,6 +53,13 @@ def read_messages(reader: Reader, connections: Sequence[Connection]
             from None
 
 
+def image_topic(names: Iterable[str], topic: str) -> str:
+    """Return ``topic``, or ``topic/compressed`` if only that one is among ``names``."""
+    names = set(names)
+    compressed = f"{topic}/compressed"
+    return compressed if topic not in names and compressed in names else topic
+
+
 def topic_connections(reader: Reader, topic: str, typenames: Iterable[str]) -> list:
     """Return the connections of ``topic``, refusing a missing topic or an unexpected type."""
     typenames = tuple(typenames)

@@ -11,7 +11,7 @@ from typing import Any, Dict, Mapping, Optional, Tuple
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 
 from wave_stereo_ros import settings
-from wave_stereo_ros.settings import Setting
+from wave_stereo_ros.settings import Setting, choice_problem
 
 from .stereo_inputs import IMAGE_TRANSPORTS
 
@@ -85,9 +85,9 @@ def cross_check(values: Mapping[str, Any]) -> Optional[str]:
     relations between values.
     """
     for spec in PARAMETERS:
-        if spec.choices and values[spec.name] not in spec.choices:
-            return (f'{spec.name} must be one of {", ".join(spec.choices)}, '
-                    f'got {values[spec.name]!r}')
+        problem = spec.choices and choice_problem(spec.name, spec.choices, values[spec.name])
+        if problem:
+            return problem
     near, far = values['point_cloud.min_depth'], values['point_cloud.max_depth']
     if not near < far:
         return (f'point_cloud.min_depth ({near}) must be smaller than '

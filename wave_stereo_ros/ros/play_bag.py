@@ -19,7 +19,13 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.utilities import remove_ros_args
 
-from wave_stereo_ros.pipeline.bagio import BagError, deserialize, open_reader, read_messages
+from wave_stereo_ros.pipeline.bagio import (
+    BagError,
+    deserialize,
+    image_topic,
+    open_reader,
+    read_messages,
+)
 from wave_stereo_ros.pipeline.sync import stamp_nanoseconds
 
 STEREO_INPUTS = ('/stereo/left/image_rect', '/stereo/right/image_rect',
@@ -154,9 +160,7 @@ def main(argv=None) -> int:
             player = Player(node, reader, args.topics,
                             (args.expect, 'stereo_msgs/msg/DisparityImage') if args.expect
                             else None)
-            left_topic = args.left_topic or next(
-                (topic for topic in (STEREO_INPUTS[0], STEREO_INPUTS[4])
-                 if topic in player.publishers), STEREO_INPUTS[0])
+            left_topic = args.left_topic or image_topic(player.publishers, STEREO_INPUTS[0])
             player.wait_for_peers(STEREO_INPUTS + (left_topic,), args.wait_subscribers)
             started = time.monotonic()
             played = player.play(args.rate, left_topic)
