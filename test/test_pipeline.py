@@ -93,7 +93,8 @@ def test_back_projection_of_known_pixels_with_cx_offset():
     disparity = np.full((HEIGHT, WIDTH), np.nan, np.float32)
     disparity[140, 420] = 60.0  # raw; adjusted by the 10 px cx offset it is 50
     disparity[300, 100] = 35.0  # adjusted 25 -> Z = 2 m
-    cloud = outputs.point_cloud(outputs.header(0, 0, 'left_optical'), disparity, camera)
+    cloud = outputs.point_cloud(outputs.header(0, 0, 'left_optical'),
+                                outputs.frame_depth(disparity, camera), camera)
     points = np.frombuffer(cloud.data, np.float32).reshape(HEIGHT, WIDTH, 3)
     np.testing.assert_allclose(points[140, 420], [100 * 1.0 / FX, -100 * 1.0 / FY, 1.0],
                                rtol=1e-5)
@@ -110,8 +111,8 @@ def test_point_cloud_decimation_depth_limits_and_colour():
     disparity[:, :WIDTH // 2] = 10.0  # Z = 5 m on the left half
     rgb = np.zeros((HEIGHT, WIDTH, 3), np.uint8)
     rgb[...] = (0x12, 0x34, 0x56)
-    cloud = outputs.point_cloud(outputs.header(0, 0, 'f'), disparity, camera, rgb=rgb,
-                                max_depth=3.0, decimation=4)
+    depth = outputs.frame_depth(disparity, camera, max_depth=3.0)
+    cloud = outputs.point_cloud(outputs.header(0, 0, 'f'), depth, camera, rgb=rgb, decimation=4)
     assert (cloud.height, cloud.width, cloud.point_step) == (HEIGHT // 4, WIDTH // 4, 16)
     assert [f.name for f in cloud.fields] == ['x', 'y', 'z', 'rgb']
     points = np.frombuffer(cloud.data, np.float32).reshape(HEIGHT // 4, WIDTH // 4, 4)
@@ -145,7 +146,8 @@ def test_messages_round_trip_through_cdr_and_rclpy():
     camera = stereo_camera()
     disparity = np.full((4, 6), 50.0, np.float32)
     small = StereoCamera(**{**camera.__dict__, 'width': 6, 'height': 4})
-    cloud = outputs.point_cloud(outputs.header(7, 8, 'cam'), disparity, small)
+    cloud = outputs.point_cloud(outputs.header(7, 8, 'cam'), outputs.frame_depth(disparity, small),
+                                small)
     raw = serialize(cloud)
     assert np.array_equal(deserialize(raw, 'sensor_msgs/msg/PointCloud2').data, cloud.data)
     received = serialization.deserialize_message(raw, PointCloud2)
@@ -271,3 +273,25 @@ def test_the_type_store_is_built_on_first_use_not_at_import():
                             timeout=120)
     assert result.stdout.strip() == 'imported', result.stderr
     assert 'FileNotFoundError: StereoInferenceInfo.msg not found' in result.stderr
+
+
+@pytest.mark.parametrize('frame_id', ['', 'l', 'left_optical_frame'])
+@pytest.mark.parametrize('height,width', [(1, 1), (3, 5), (4, 6), (7, 3)])
+def test_fast_serialisation_equals_rosbags_own(frame_id, height, width):
+    """The pixels spliced in after rosbags encodes the rest give rosbags' very bytes."""
+    from wave_stereo_ros.pipeline import typestore
+    camera = stereo_camera()
+    small = StereoCamera(**{**camera.__dict__, 'width': width, 'height': height})
+    rng = np.random.default_rng(height * width)
+    disparity = rng.uniform(1.0, 80.0, (height, width)).astype(np.float32)
+    msg_header = outputs.header(3, 4, frame_id)
+    messages = [
+        outputs.disparity_image(msg_header, disparity, small, outputs.DisparityRange(0.0, 64.0)),
+        outputs.point_cloud(msg_header, outputs.frame_depth(disparity, small), small,
+                            rgb=rng.integers(0, 255, (height, width, 3), dtype=np.uint8)),
+        outputs.color_image(msg_header, disparity, outputs.DisparityRange(0.0, 64.0)),
+        image_message(msg_header, rng.integers(0, 255, (height, width), dtype=np.uint8),
+                      'mono8')]
+    for message in messages:
+        assert serialize(message) == bytes(
+            typestore.typestore().serialize_cdr(message, message.__msgtype__))

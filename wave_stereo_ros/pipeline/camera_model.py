@@ -10,7 +10,6 @@ the field and camera named, so no output can carry a non-finite f, T or disparit
 """
 
 from dataclasses import dataclass
-from typing import Optional
 
 import numpy as np
 
@@ -121,41 +120,34 @@ class StereoCamera:
         """cx_left − cx_right, subtracted from raw disparity as stereo_image_proc does."""
         return self.cx_left - self.cx_right
 
-    def depth_from_disparity(self, adjusted_disparity: np.ndarray, stride: int = 1,
-                             min_depth: float = 0.0, max_depth: float = float('inf'),
-                             out: Optional[np.ndarray] = None) -> np.ndarray:
-        """Depth z = fx·T/d' of every `stride`-th pixel, float32, in the baseline's unit.
+    def depth_from_disparity(self, adjusted_disparity: np.ndarray, min_depth: float = 0.0,
+                             max_depth: float = float('inf')) -> np.ndarray:
+        """Depth z = fx·T/d' of every pixel, float32, in the baseline's unit.
 
         A pixel with a non-positive or non-finite disparity, or a depth that is infinite or
-        outside [min_depth, max_depth], is NaN. `out` (for example a view into a point cloud)
-        receives the result instead of a new array.
+        outside [min_depth, max_depth], is NaN.
         """
-        disparity = adjusted_disparity[::stride, ::stride]
-        depth = np.empty(disparity.shape, np.float32) if out is None else out
         with np.errstate(divide='ignore', invalid='ignore', over='ignore'):
-            np.divide(np.float32(self.fx * self.baseline), disparity, out=depth)
-            depth[~((disparity > 0) & np.isfinite(depth) & (depth >= min_depth)
-                    & (depth <= max_depth))] = np.nan
+            depth = np.divide(np.float32(self.fx * self.baseline), adjusted_disparity,
+                              dtype=np.float32)
+            valid = adjusted_disparity > 0  # NaN compares false
+            if min_depth > 0:
+                valid &= depth >= min_depth
+            # The largest float32 bound also drops the infinite depth of a tiny disparity.
+            valid &= depth <= min(max_depth, float(np.finfo(np.float32).max))
+        np.copyto(depth, np.float32(np.nan), where=np.logical_not(valid, out=valid))
         return depth
 
-    def points_from_disparity(self, adjusted_disparity: np.ndarray, stride: int = 1,
-                              channels: int = 3, min_depth: float = 0.0,
-                              max_depth: float = float('inf')) -> np.ndarray:
-        """Reproject every `stride`-th pixel to an (h, w, channels) float32 array, x, y, z first.
+    def points_from_depth(self, depth: np.ndarray, stride: int = 1):
+        """Return x, y as (h, w) float32 arrays for `depth`, the depth of every stride-th pixel.
 
-        x, y, z are in the baseline's unit; extra channels are left for the caller (a point
-        cloud's colour) so the cloud needs no second copy. z is :meth:`depth_from_disparity`,
-        and x, y are z times the per-column (u−cx)/fx and per-row (v−cy)/fy, so a NaN z (an
-        invalid pixel) makes the whole point NaN.
+        x, y are z times the per-column (u−cx)/fx and per-row (v−cy)/fy, so a NaN z (an
+        invalid pixel) makes the whole point NaN. Separate planes let a cloud be interleaved
+        in one pass.
         """
-        rows, cols = adjusted_disparity[::stride, ::stride].shape
+        rows, cols = depth.shape
         u = np.arange(0, cols * stride, stride, dtype=np.float64)
         v = np.arange(0, rows * stride, stride, dtype=np.float64)
         x_per_z = ((u - self.cx_left) / self.fx).astype(np.float32)
         y_per_z = ((v - self.cy) / self.fy).astype(np.float32)
-        points = np.empty((rows, cols, channels), dtype=np.float32)
-        depth = self.depth_from_disparity(adjusted_disparity, stride, min_depth, max_depth,
-                                          out=points[..., 2])
-        np.multiply(x_per_z[None, :], depth, out=points[..., 0])
-        np.multiply(y_per_z[:, None], depth, out=points[..., 1])
-        return points
+        return depth * x_per_z[None, :], depth * y_per_z[:, None]

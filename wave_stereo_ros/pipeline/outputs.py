@@ -65,15 +65,17 @@ def disparity_image(msg_header, disparity: np.ndarray, camera: StereoCamera,
     Pixels outside the search range count as invalid too; invalid pixels are written as
     min_disparity − 1, below the valid range, as the message definition asks.
     """
-    adjusted = adjusted_disparity(disparity.astype(np.float32, copy=False), camera)
+    image = adjusted_disparity(disparity.astype(np.float32, copy=False), camera)
     min_disparity = search_range.minimum - camera.cx_offset
     max_disparity = search_range.maximum - camera.cx_offset
     with np.errstate(invalid='ignore'):
-        valid = (adjusted >= min_disparity) & (adjusted <= max_disparity)
-    image = np.where(valid, adjusted, np.float32(min_disparity - 1.0)).astype(np.float32)
+        valid = image >= min_disparity  # NaN compares false
+        valid &= image <= max_disparity
+    window = valid_window(valid)
+    np.copyto(image, np.float32(min_disparity - 1.0), where=np.logical_not(valid, out=valid))
     return message_class('stereo_msgs/msg/DisparityImage')(
         header=msg_header, image=image_message(msg_header, image, '32FC1'),
-        f=camera.fx, t=camera.baseline, valid_window=valid_window(valid),
+        f=camera.fx, t=camera.baseline, valid_window=window,
         min_disparity=float(min_disparity), max_disparity=float(max_disparity),
         delta_d=DELTA_D)
 
@@ -85,26 +87,36 @@ def _point_fields(with_color: bool):
             for index, name in enumerate(names)]
 
 
-def point_cloud(msg_header, disparity: np.ndarray, camera: StereoCamera, *,
-                rgb: np.ndarray | None = None, min_depth: float = 0.0,
-                max_depth: float = float('inf'), decimation: int = 1):
+def frame_depth(disparity: np.ndarray, camera: StereoCamera, *, min_depth: float = 0.0,
+                max_depth: float = float('inf')) -> np.ndarray:
+    """Return the left view's depth z = f·T/d' for raw disparity, NaN where invalid.
+
+    A pixel whose disparity is invalid or whose depth is outside [min_depth, max_depth] is
+    NaN. The depth image and the point cloud share it, so a frame computes it once.
+    """
+    return camera.depth_from_disparity(adjusted_disparity(disparity, camera), min_depth,
+                                       max_depth)
+
+
+def point_cloud(msg_header, depth: np.ndarray, camera: StereoCamera, *,
+                rgb: np.ndarray | None = None, decimation: int = 1):
     """Build an organised sensor_msgs/PointCloud2 in the left optical frame.
 
-    The cloud is (H/decimation)×(W/decimation), x right, y down, z forward, in metres if the
-    baseline is. Invalid disparities and depths outside [min_depth, max_depth] are NaN, so
-    is_dense is false. With `rgb` (the left H×W×3 uint8 image) each point gets a packed
-    float32 0x00RRGGBB colour.
+    `depth` is :func:`frame_depth`. The cloud is (H/decimation)×(W/decimation), x right,
+    y down, z forward, in metres if the baseline is; its invalid points are NaN, so is_dense
+    is false. With `rgb` (the left H×W×3 uint8 image) each point gets a packed float32
+    0x00RRGGBB colour.
     """
-    cloud = camera.points_from_disparity(
-        adjusted_disparity(disparity, camera), decimation, 3 if rgb is None else 4,
-        min_depth, max_depth)
-    rows, cols = cloud.shape[:2]
+    z = depth[::decimation, ::decimation]
+    planes = [*camera.points_from_depth(z, decimation), z]
     if rgb is not None:
-        # Little-endian bytes of the packed float 0x00RRGGBB are B, G, R, 0.
+        # The packed float 0x00RRGGBB is, as little-endian bytes, B, G, R, 0.
         bgr0 = cv2.cvtColor(np.ascontiguousarray(rgb[::decimation, ::decimation]),
-                            cv2.COLOR_RGB2BGRA)
-        bgr0[..., 3] = 0
-        cloud[..., 3] = bgr0.view(np.float32)[..., 0]
+                            cv2.COLOR_RGB2BGRA).view(np.uint32)[..., 0]
+        np.bitwise_and(bgr0, np.uint32(0x00FFFFFF), out=bgr0)
+        planes.append(bgr0.view(np.float32))
+    cloud = cv2.merge(planes)  # interleaves x, y, z(, rgb) in one pass
+    rows, cols = cloud.shape[:2]
     point_step = 4 * cloud.shape[2]
     return message_class('sensor_msgs/msg/PointCloud2')(
         header=msg_header, height=rows, width=cols, fields=_point_fields(rgb is not None),
@@ -112,16 +124,30 @@ def point_cloud(msg_header, disparity: np.ndarray, camera: StereoCamera, *,
         data=cloud.reshape(-1).view(np.uint8), is_dense=False)
 
 
+def _turbo_rgb_with_black_top():
+    """Turbo as a 256-entry RGB table for cv2.applyColorMap, its last entry black for invalid."""
+    table = cv2.applyColorMap(np.arange(256, dtype=np.uint8)[:, None],
+                              cv2.COLORMAP_TURBO)[..., ::-1].copy()
+    table[INVALID_COLOUR_INDEX] = 0
+    return table
+
+
+INVALID_COLOUR_INDEX = 255
+"""Valid disparities map to turbo's entries 0..254; this one is black."""
+_COLOUR_TABLE = _turbo_rgb_with_black_top()
+
+
 def color_image(msg_header, disparity: np.ndarray, search_range: DisparityRange):
     """Colourise raw disparity (turbo, near = warm) as rgb8 for rqt/rviz; invalid is black."""
     low, high = search_range.minimum, search_range.maximum
+    scale = (INVALID_COLOUR_INDEX - 1) / max(high - low, 1e-6)
+    # Rounds and saturates to uint8; valid values are >= low, so the absolute value is moot.
+    index = cv2.convertScaleAbs(disparity, alpha=scale, beta=-low * scale)
     with np.errstate(invalid='ignore'):
-        valid = (disparity >= low) & (disparity <= high)
-        scaled = np.where(valid, (disparity - low) * np.float32(255.0 / max(high - low, 1e-6)),
-                          np.float32(0.0))
-    bgr = cv2.applyColorMap(scaled.astype(np.uint8), cv2.COLORMAP_TURBO)
-    bgr[~valid] = 0
-    rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+        valid = disparity >= low  # NaN compares false
+        valid &= disparity <= high
+    np.copyto(index, np.uint8(INVALID_COLOUR_INDEX), where=np.logical_not(valid, out=valid))
+    rgb = cv2.applyColorMap(index, _COLOUR_TABLE)
     return image_message(msg_header, rgb, 'rgb8')
 
 
@@ -151,18 +177,14 @@ DEPTH_ENCODINGS = ('32FC1', '16UC1')
 """REP 118 depth images: metres as float with NaN invalid, or millimetres with 0 invalid."""
 
 
-def depth_image(msg_header, disparity: np.ndarray, camera: StereoCamera, encoding: str, *,
-                min_depth: float = 0.0, max_depth: float = float('inf')):
-    """Build a REP 118 depth image (left camera, input size) from raw disparity.
+def depth_image(msg_header, depth: np.ndarray, encoding: str):
+    """Build a REP 118 depth image (left camera, input size) from :func:`frame_depth`.
 
-    Depth is z = f·T/d' of the point cloud, with the same validity: a pixel whose disparity is
-    invalid or whose depth is outside [min_depth, max_depth] is NaN in 32FC1 (metres, if the
-    baseline is) and 0 in 16UC1 (millimetres, where depths beyond 65.535 m are invalid too).
+    Invalid pixels (NaN) stay NaN in 32FC1 (metres, if the baseline is) and are 0 in 16UC1
+    (millimetres, where depths beyond 65.535 m are invalid too).
     """
     if encoding not in DEPTH_ENCODINGS:
         raise ValueError(f'depth encoding must be one of {DEPTH_ENCODINGS}, got {encoding!r}')
-    depth = camera.depth_from_disparity(adjusted_disparity(disparity, camera), 1, min_depth,
-                                        max_depth)
     if encoding == '32FC1':
         return image_message(msg_header, depth, '32FC1')
     with np.errstate(invalid='ignore'):

@@ -70,16 +70,16 @@ def emit_frame_outputs(emit: Callable[[str, object], None], msg_header, result, 
     disparity = thresholded_disparity(result, settings.confidence_threshold)
     search_range = outputs.DisparityRange(0.0, float(settings.max_disparity))
     emit('disparity', outputs.disparity_image(msg_header, disparity, camera, search_range))
+    depth = (outputs.frame_depth(disparity, camera, min_depth=settings.min_depth,
+                                 max_depth=settings.max_depth)
+             if settings.depth or settings.point_cloud else None)
     if settings.depth:
-        emit('depth', outputs.depth_image(msg_header, disparity, camera, settings.depth_encoding,
-                                          min_depth=settings.min_depth,
-                                          max_depth=settings.max_depth))
+        emit('depth', outputs.depth_image(msg_header, depth, settings.depth_encoding))
         emit('depth/camera_info', outputs.camera_info_copy(msg_header, left_info))
     cloud_started = time.perf_counter()
     if settings.point_cloud:
         emit('points2', outputs.point_cloud(
-            msg_header, disparity, camera, rgb=left_rgb if settings.point_cloud_color else None,
-            min_depth=settings.min_depth, max_depth=settings.max_depth,
+            msg_header, depth, camera, rgb=left_rgb if settings.point_cloud_color else None,
             decimation=settings.decimation))
     point_cloud_ms = (time.perf_counter() - cloud_started) * 1e3
     if settings.color:

@@ -4,10 +4,12 @@ It is built on first use, not at import: building reads msg/StereoInferenceInfo.
 missing install must not make every module of pipeline/ fail to import.
 """
 
+import dataclasses
 import functools
 import sys
 from pathlib import Path
 
+import numpy as np
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 PACKAGE = 'wave_stereo_ros'
@@ -52,9 +54,44 @@ def message_class(typename: str):
     return typestore().types[typename]
 
 
+PAYLOAD_HOLDERS = {'sensor_msgs/msg/Image': None, 'sensor_msgs/msg/PointCloud2': None,
+                   'stereo_msgs/msg/DisparityImage': 'image'}
+"""Types whose uint8 ``data`` is the bulk of the message: None holds it itself, else the field."""
+
+
+def _encode(message) -> memoryview:
+    return typestore().serialize_cdr(message, message.__msgtype__)
+
+
+def _with_data(message, holder_field, data):
+    if holder_field is None:
+        return dataclasses.replace(message, data=data)
+    holder = dataclasses.replace(getattr(message, holder_field), data=data)
+    return dataclasses.replace(message, **{holder_field: holder})
+
+
 def serialize(message) -> bytes:
-    """CDR-encode a rosbags message, as DDS and rosbag2 carry it."""
-    return bytes(typestore().serialize_cdr(message, message.__msgtype__))
+    """CDR-encode a rosbags message, as DDS and rosbag2 carry it.
+
+    Images and clouds carry megabytes of pixels, which rosbags would copy into a zeroed
+    buffer and bytes() would copy again. For them rosbags encodes the message around an
+    empty ``data`` (and around a short one, which shows where the length field is and what
+    alignment follows), and the pixels are joined in with a single copy.
+    """
+    msgtype = message.__msgtype__
+    if msgtype not in PAYLOAD_HOLDERS:
+        return bytes(_encode(message))
+    holder_field = PAYLOAD_HOLDERS[msgtype]
+    holder = message if holder_field is None else getattr(message, holder_field)
+    payload = np.ascontiguousarray(holder.data, dtype=np.uint8).reshape(-1)
+    # A probe as long as the payload modulo 8 leaves the same padding after the data.
+    probe_length = 8 + payload.size % 8
+    empty = _encode(_with_data(message, holder_field, np.empty(0, np.uint8)))
+    probed = _encode(_with_data(message, holder_field, np.zeros(probe_length, np.uint8)))
+    length_at = int(np.flatnonzero(np.frombuffer(empty, np.uint8)
+                                   != np.frombuffer(probed[:len(empty)], np.uint8))[0])
+    return b''.join((empty[:length_at], payload.size.to_bytes(4, sys.byteorder), payload,
+                     probed[length_at + 4 + probe_length:]))
 
 
 def deserialize(raw, typename: str):

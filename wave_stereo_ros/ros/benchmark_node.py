@@ -3,17 +3,19 @@
 python -m wave_stereo_ros.ros.benchmark_node --width 1280 --height 720 --device cpu
 
 The node runs in-process with the real StereoEngine (the --weights file, else the bundled
-default weights, else seeded random ones: the timings do not depend on them); a source
-node publishes one synthetic rectified pair at a time over loopback DDS and a sink
-subscribes to disparity, points2 and inference_info (and, with --all-outputs, colour and
-confidence). Per frame it prints the
-node's own stage times from StereoInferenceInfo and the end-to-end time seen by the sink;
-overhead = total − inference is what the node adds (decode, cloud, serialisation, publish).
+default weights, else seeded random ones: the timings do not depend on them); a client node
+in a context of its own plays the camera, publishing one synthetic rectified pair at a time
+over loopback DDS, and the consumers, subscribing raw to disparity, points2 and
+inference_info (and, with --all-outputs, depth, depth/camera_info, colour and confidence).
+Per frame it prints the node's own stage times from StereoInferenceInfo and the end-to-end
+time seen by the client; overhead = total − inference is what the node adds (decode, every
+output built, serialised and published).
 
 ``--stand-in-ms MS`` replaces the network by a stand-in that takes a fixed MS per frame
 (sleeping, as a GPU engine leaves the CPU free) and answers the pair's true disparity, to
-measure the node itself. ``--stream-seconds S`` then also streams sets at twice the engine's
-rate for S seconds and reports the node's output rate against the engine's own (1000/MS):
+measure the node itself. ``--stream-seconds S`` then also streams sets faster than the engine
+(``--stream-factor`` times its rate, 1.25 by default, as a 40 Hz camera before a 33 Hz engine)
+for S seconds and reports the node's output rate against the engine's own (1000/MS):
 with inference and outputs in separate threads, the node should keep up with the engine.
 Numbers are printed, never asserted.
 """
@@ -22,6 +24,7 @@ import argparse
 import functools
 import os
 import random
+import sys
 import threading
 import time
 
@@ -31,25 +34,20 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.time import Time
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 from stereo_msgs.msg import DisparityImage
 
 from wave_stereo_ros.msg import StereoInferenceInfo
+from wave_stereo_ros.pipeline.process_tuning import tune_for_frame_pipeline
 from wave_stereo_ros.pipeline.sync import stamp_nanoseconds
+from wave_stereo_ros.pipeline.typestore import deserialize
 from wave_stereo_ros.settings import ENGINE, add_arguments, chosen
 
 from .stereo_node import StereoNode, build_engine
 
 RELIABLE = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE)
-
-
-def _spin_in_thread(context, *nodes):
-    executor = SingleThreadedExecutor(context=context)
-    for node in nodes:
-        executor.add_node(node)
-    thread = threading.Thread(target=executor.spin, daemon=True)
-    thread.start()
-    return executor, thread
+NAMESPACE = '/benchmark'
 
 
 class StandInEngine:
@@ -81,8 +79,8 @@ class StandInEngine:
 SHIFT_PX = 32
 
 
-def _inputs(width, height, stamp):
-    """Return a textured pair shifted by 32 px, 0.1 m baseline, f = 0.8·width."""
+def _inputs(width, height):
+    """Return a textured pair shifted by 32 px and its infos: 0.1 m baseline, f = 0.8·width."""
     rng = np.random.default_rng(0)
     left = rng.integers(0, 256, (height, width, 3), dtype=np.uint8)
     right = np.roll(left, -SHIFT_PX, axis=1)
@@ -90,20 +88,26 @@ def _inputs(width, height, stamp):
     for array, frame in ((left, 'left'), (right, 'right')):
         msg = Image(height=height, width=width, encoding='rgb8', step=width * 3,
                     data=array.tobytes())
-        msg.header.stamp, msg.header.frame_id = stamp, frame
+        msg.header.frame_id = frame
         images.append(msg)
     infos = []
     fx = 0.8 * width
     for tx, frame in ((0.0, 'left'), (-fx * 0.1, 'right')):
         info = CameraInfo(width=width, height=height)
-        info.header.stamp, info.header.frame_id = stamp, frame
+        info.header.frame_id = frame
         info.p = [fx, 0.0, width / 2, tx, 0.0, fx, height / 2, 0.0, 0.0, 0.0, 1.0, 0.0]
         infos.append(info)
     return images + infos
 
 
-def main(argv=None):
-    """Run the benchmark and print per-frame and median timings in milliseconds."""
+def _publish_set(publishers, messages, stamp_ns: int) -> None:
+    stamp = Time(nanoseconds=stamp_ns).to_msg()
+    for publisher, msg in zip(publishers, messages):
+        msg.header.stamp = stamp
+        publisher.publish(msg)
+
+
+def _parse_arguments(argv):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--width', type=int, default=1280)
     parser.add_argument('--height', type=int, default=720)
@@ -116,14 +120,30 @@ def main(argv=None):
     parser.add_argument('--stand-in-ms', type=float, default=None,
                         help='replace the network by a stand-in taking this long per frame')
     parser.add_argument('--stream-seconds', type=float, default=0.0,
-                        help='also stream at twice the engine rate and report throughput')
-    options = parser.parse_args(argv)
+                        help='also stream faster than the engine and report throughput')
+    parser.add_argument('--stream-factor', type=float, default=1.25,
+                        help='input rate of the stream as a multiple of the engine rate')
+    return parser.parse_args(argv)
+
+
+def _spin_in_thread(context, *nodes):
+    executor = SingleThreadedExecutor(context=context)
+    for node in nodes:
+        executor.add_node(node)
+    thread = threading.Thread(target=executor.spin, daemon=True)
+    thread.start()
+    return executor, thread
+
+
+def main(argv=None) -> int:
+    """Run the benchmark and print per-frame and median timings in milliseconds."""
+    options = _parse_arguments(argv)
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     os.environ.setdefault('ROS_DOMAIN_ID', str(random.randint(1, 100)))
-
-    node_context, test_context = rclpy.Context(), rclpy.Context()
+    tune_for_frame_pipeline()  # as stereo_node's main() does
+    node_context, client_context = rclpy.Context(), rclpy.Context()
     rclpy.init(context=node_context)
-    rclpy.init(context=test_context)
+    rclpy.init(context=client_context)
     overrides = [Parameter(name, value=value) for name, value in chosen(options, ENGINE).items()]
     overrides += [Parameter('weights', value=options.weights),
                   Parameter('reliable_qos', value=True)]
@@ -131,11 +151,29 @@ def main(argv=None):
         factory = functools.partial(StandInEngine, options.stand_in_ms)
     else:
         factory = functools.partial(build_engine, allow_random_weights=not options.weights)
-    node = StereoNode(factory, context=node_context,
-                      namespace='/benchmark', parameter_overrides=overrides)
-    source = Node('benchmark_source', context=test_context, namespace='/benchmark')
-    sink = Node('benchmark_sink', context=test_context, namespace='/benchmark')
-    publishers = [source.create_publisher(Image if 'image' in topic else CameraInfo, topic,
+    node = StereoNode(factory, context=node_context, namespace=NAMESPACE,
+                      parameter_overrides=overrides)
+    client = Node('benchmark_client', context=client_context, namespace=NAMESPACE)
+    executors = [_spin_in_thread(node_context, node), _spin_in_thread(client_context, client)]
+    try:
+        print(f'{options.width}x{options.height}, {options.backend} engine on '
+              f'{options.backend_device or node._engine.device} ({node._engine.precision}), '
+              f'{options.iterations} iterations, network scale {options.network_scale:g}, '
+              f'weights {options.weights or "bundled default (random if absent)"}')
+        _measure(client, options)
+    finally:
+        for executor, thread in executors:
+            executor.shutdown()
+            thread.join()  # before the nodes it spins are destroyed
+        node.destroy_node()
+        for context in (node_context, client_context):
+            rclpy.try_shutdown(context=context)
+    return 0
+
+
+def _measure(client, options) -> None:
+    """Publish the pairs as the camera, receive every output as the consumers, print."""
+    publishers = [client.create_publisher(Image if 'image' in topic else CameraInfo, topic,
                                           RELIABLE)
                   for topic in ('left/image_rect', 'right/image_rect', 'left/camera_info',
                                 'right/camera_info')]
@@ -143,44 +181,43 @@ def main(argv=None):
     infos = {}
     done = threading.Condition()
 
-    def on_disparity(msg):
+    def on_disparity(raw):
+        arrived = time.perf_counter()
         with done:
-            arrivals[stamp_nanoseconds(msg)] = time.perf_counter()
+            arrivals[stamp_nanoseconds(deserialize(raw, 'stereo_msgs/msg/DisparityImage'))] = (
+                arrived)
 
     def on_info(msg):
         with done:
             infos[stamp_nanoseconds(msg)] = msg
             done.notify_all()
 
-    sink.create_subscription(DisparityImage, 'disparity', on_disparity, RELIABLE)
-    sink.create_subscription(PointCloud2, 'points2', lambda msg: None, RELIABLE)
-    sink.create_subscription(StereoInferenceInfo, 'stereo_node/inference_info', on_info,
-                             RELIABLE)
+    # Raw subscriptions: decoding megabytes into Python objects is the consumers' cost, and
+    # here it would load the node's own process.
+    subscriptions = [
+        client.create_subscription(DisparityImage, 'disparity', on_disparity, RELIABLE,
+                                   raw=True),
+        client.create_subscription(PointCloud2, 'points2', lambda raw: None, RELIABLE,
+                                   raw=True),
+        client.create_subscription(StereoInferenceInfo, 'stereo_node/inference_info', on_info,
+                                   RELIABLE)]
     if options.all_outputs:
-        for topic in ('depth', 'disparity/color', 'confidence'):
-            sink.create_subscription(Image, topic, lambda msg: None, RELIABLE)
-        sink.create_subscription(CameraInfo, 'depth/camera_info', lambda msg: None, RELIABLE)
-    executors = [_spin_in_thread(node_context, node), _spin_in_thread(test_context, source,
-                                                                       sink)]
+        subscriptions += [client.create_subscription(Image, topic, lambda raw: None, RELIABLE,
+                                                     raw=True)
+                          for topic in ('depth', 'disparity/color', 'confidence')]
+        subscriptions.append(client.create_subscription(
+            CameraInfo, 'depth/camera_info', lambda raw: None, RELIABLE, raw=True))
     while not (all(p.get_subscription_count() for p in publishers)
-               and node._cloud_pub.get_subscription_count()
-               and node._info_pub.get_subscription_count()):
+               and all(client.count_publishers(s.topic_name) for s in subscriptions)):
         time.sleep(0.05)
+    messages = _inputs(options.width, options.height)
 
-    print(f'{options.width}x{options.height}, {options.backend} engine on '
-          f'{options.backend_device or node._engine.device} ({node._engine.precision}), '
-          f'{options.iterations} iterations, network scale {options.network_scale:g}, '
-          f'weights {options.weights or "bundled default (random if absent)"}')
     print('frame  decode  inference  cloud  total  overhead  end-to-end  e2e-inference')
     rows = []
     for frame in range(options.frames + 1):
         stamp_ns = time.time_ns()
-        stamp = source.get_clock().now().to_msg()
-        stamp.sec, stamp.nanosec = divmod(stamp_ns, 10**9)
-        messages = _inputs(options.width, options.height, stamp)
         sent = time.perf_counter()
-        for publisher, msg in zip(publishers, messages):
-            publisher.publish(msg)
+        _publish_set(publishers, messages, stamp_ns)
         with done:
             if not done.wait_for(lambda: stamp_ns in infos and stamp_ns in arrivals, 600.0):
                 raise SystemExit(f'frame {frame} never came back')
@@ -198,29 +235,23 @@ def main(argv=None):
           f'{100 * median[4] / median[1]:.1f} % of inference')
     if options.stream_seconds > 0:
         engine_hz = 1e3 / median[1]
-        period, sent, started = 0.5 / engine_hz, 0, time.perf_counter()
+        period = 1.0 / (options.stream_factor * engine_hz)
+        sent, started = 0, time.perf_counter()
         with done:
             answered_before = len(arrivals)
         while time.perf_counter() - started < options.stream_seconds:
-            stamp = source.get_clock().now().to_msg()
-            for publisher, msg in zip(publishers, _inputs(options.width, options.height, stamp)):
-                publisher.publish(msg)
+            _publish_set(publishers, messages, time.time_ns())
             sent += 1
             time.sleep(max(0.0, started + sent * period - time.perf_counter()))
         time.sleep(2 * median[3] / 1e3)
         with done:
             answered = len(arrivals) - answered_before
+            dropped = max(info.dropped_frames for info in infos.values())
         node_hz = answered / options.stream_seconds
         print(f'stream: {sent} sets at {1 / period:.1f} Hz for {options.stream_seconds:g} s; '
               f'the node answered {node_hz:.1f} Hz against the engine\'s {engine_hz:.1f} Hz '
-              f'({100 * node_hz / engine_hz:.0f} %); dropped {node.dropped_frames}')
-    for executor, thread in executors:
-        executor.shutdown()
-        thread.join()  # before the nodes it spins are destroyed
-    node.destroy_node()
-    for context in (node_context, test_context):
-        rclpy.try_shutdown(context=context)
+              f'({100 * node_hz / engine_hz:.0f} %); dropped {dropped}')
 
 
 if __name__ == '__main__':
-    main()
+    sys.exit(main())

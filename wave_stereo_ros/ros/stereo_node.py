@@ -41,6 +41,7 @@ from stereo_msgs.msg import DisparityImage
 from wave_stereo_ros.msg import StereoInferenceInfo
 from wave_stereo_ros.pipeline import outputs
 from wave_stereo_ros.pipeline.errors import INFERENCE, OUTPUT, InputError
+from wave_stereo_ros.pipeline.process_tuning import tune_for_frame_pipeline
 from wave_stereo_ros.pipeline.stereo_set import (
     OutputSettings,
     decode_stereo_set,
@@ -400,6 +401,7 @@ def _parse_command_line(args) -> None:
 def main(args=None):
     """Run the node; a start-up failure ends with one clear message and exit status 1."""
     _parse_command_line(sys.argv if args is None else args)
+    tune_for_frame_pipeline()
     rclpy.init(args=args)
     try:
         node = StereoNode()

@@ -1,0 +1,39 @@
+"""Process settings for per-frame work on large images, applied by the node's entry points.
+
+- **Freed buffers stay in the heap.** A 1280×720 frame allocates about 29 MB of outputs and
+  as much again in temporaries. glibc gives blocks above its mmap threshold back to the
+  kernel when they are freed, so the next frame faults every page in again: on the 14.7 MB
+  point cloud that made each copy about four times slower (8 ms instead of 1.8 ms, Xeon, 2
+  cores). Raising the mmap and trim thresholds keeps that memory for reuse; the resident set
+  then stays at its peak.
+- **OpenCV runs each call on the calling thread.** The node's output thread works beside the
+  inference thread and the DDS threads; OpenCV's own worker pool then waits for cores the
+  others hold (the disparity colour map took 8.6 ms with it, 2.9 ms without, in the node).
+"""
+
+import ctypes
+import ctypes.util
+
+import cv2
+
+M_TRIM_THRESHOLD = -1
+M_MMAP_THRESHOLD = -3
+MMAP_THRESHOLD_BYTES = 32 * 2**20
+"""glibc's largest allowed value on 64-bit: larger blocks are still mapped and unmapped."""
+TRIM_THRESHOLD_BYTES = 512 * 2**20
+
+
+def reuse_freed_memory() -> bool:
+    """Tune glibc's malloc for per-frame buffers; return False (changing nothing) elsewhere."""
+    try:
+        mallopt = ctypes.CDLL(ctypes.util.find_library('c') or 'libc.so.6').mallopt
+    except (OSError, AttributeError):  # not glibc (musl, macOS): keep the default
+        return False
+    return (mallopt(M_MMAP_THRESHOLD, MMAP_THRESHOLD_BYTES) == 1
+            and mallopt(M_TRIM_THRESHOLD, TRIM_THRESHOLD_BYTES) == 1)
+
+
+def tune_for_frame_pipeline() -> bool:
+    """Apply both settings above; return whether the allocator could be tuned."""
+    cv2.setNumThreads(1)
+    return reuse_freed_memory()
