@@ -61,7 +61,8 @@ def test_mixture_draws_real_scenes_through_the_readers_by_weight(tmp_path):
 def test_export_writes_small_fp16_weights_the_engine_loads(tmp_path):
     model = WaveStereo(WaveStereoConfig(train_iters=2))
     save_checkpoint(tmp_path / "last.pth", model, step=7, wall_seconds=90.0,
-                    args={"seed": 3, "dataset": None, "crop": [64, 128], "steps": 10})
+                    args={"seed": 3, "dataset": None, "crop": [64, 128], "steps": 10,
+                          "final_crop": [96, 160], "final_crop_from": 6, "precision": "bf16"})
     record = export_weights(tmp_path / "last.pth", tmp_path / "default.pth", "test CPU")
     assert record["step"] == 7 and record["seed"] == 3 and record["dataset"] == ["synthetic"]
     state, meta = read_checkpoint(tmp_path / "default.pth")
@@ -76,6 +77,7 @@ def test_export_writes_small_fp16_weights_the_engine_loads(tmp_path):
               "sgbm": dict(bad1=26.8, bad2=25.3, bad3=24.6, epe=6.1, density=79.5)}
     card = model_card(record, scores, [], [])
     assert "do not reach the SGBM bad-3 bar" in card and "| 70.0 |" in card
+    assert "crop 64×128 (96×160 from step 6)" in card and "precision bf16" in card
     scores["wave_stereo"][0]["bad3"] = 20.0
     card = model_card(record, scores, [], [])
     assert "These weights beat the SGBM bad-3 bar." in card and "do not reach" not in card

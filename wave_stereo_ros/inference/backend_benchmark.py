@@ -206,13 +206,18 @@ def _machine() -> str:
             return torch.cuda.get_device_name()
     except ImportError:
         pass
+    return cpu_name()
+
+
+def cpu_name() -> str:
+    """Name this machine's CPU model (from /proc/cpuinfo on Linux)."""
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
             if line.startswith("model name"):
                 return line.split(":", 1)[1].strip()
     except OSError:
         pass
-    return "unknown machine"
+    return "unknown CPU"
 
 
 if __name__ == "__main__":

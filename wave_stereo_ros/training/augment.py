@@ -1,7 +1,9 @@
 """CREStereo-style augmentation that keeps images and disparity geometrically consistent.
 
 Photometric changes (asymmetric colour jitter, grayscale, blur, region noise, erasing of
-right-image patches) leave disparity untouched. Spatial changes do not: a horizontal scale
+right-image patches, and the cameras' own effects on the final crop: per-view gamma, colour
+cast and vignetting, sensor noise, JPEG) leave disparity untouched. Spatial changes do not:
+a horizontal scale
 sx multiplies disparity by sx, a vertical scale leaves it alone, and a crop taken at the same
 place in both views keeps it. Every random draw comes from the caller's numpy Generator, so a
 sample's augmentation is a pure function of its seed (resumed and DDP runs reproduce it).
@@ -38,6 +40,17 @@ class AugmentConfig:
     erase_probability: float = 0.5
     max_erased_patches: int = 2
     erase_size_range: Tuple[float, float] = (0.1, 0.3)  # fraction of the crop's sides
+    # Camera effects on the crop, drawn per pair; magnitudes differ per view.
+    gamma_probability: float = 0.2
+    max_log2_gamma: float = 0.3
+    colour_cast_probability: float = 0.2
+    max_colour_cast: float = 0.08  # per-channel gain deviation
+    vignetting_probability: float = 0.2
+    max_vignetting: float = 0.4  # darkening in the crop's corners
+    sensor_noise_probability: float = 0.3
+    max_sensor_noise: float = 4.0  # grey levels of read noise, and of shot noise at mid-grey
+    jpeg_probability: float = 0.2
+    jpeg_quality_range: Tuple[int, int] = (30, 90)
 
     def __post_init__(self):
         """Reject crops the network cannot take and inverted ranges."""
@@ -142,6 +155,53 @@ def random_crop(left, right, disparity, valid, crop_size, rng: np.random.Generat
     return left[window], right[window], disparity[window], valid[window]
 
 
+def _vignette(height: int, width: int, strength: float, centre) -> np.ndarray:
+    """Radial falloff 1 − strength·r², r = 1 in the crop's corners (as seen from `centre`)."""
+    y, x = np.mgrid[0:height, 0:width].astype(np.float32)
+    cx, cy = centre
+    r2 = ((x - cx) ** 2 + (y - cy) ** 2) / (0.25 * (width * width + height * height))
+    return (1.0 - strength * r2)[..., None]
+
+
+def camera_effects(left, right, config: AugmentConfig, rng: np.random.Generator):
+    """Imitate two imperfect cameras: gamma, colour cast, vignetting, sensor noise, JPEG.
+
+    Whether an effect applies is drawn per pair; its magnitude per view, so the views
+    differ photometrically the way real stereo rigs do. Applied to the final crop, where a
+    camera would (the vignette centres near the crop's, JPEG blocks align with it).
+    """
+    effects = {name: rng.random() < getattr(config, f"{name}_probability")
+               for name in ("gamma", "colour_cast", "vignetting", "sensor_noise", "jpeg")}
+    views = []
+    for view in (left, right):
+        height, width = view.shape[:2]
+        view = view.astype(np.float32)
+        if effects["gamma"]:
+            gamma = 2.0 ** rng.uniform(-config.max_log2_gamma, config.max_log2_gamma)
+            view = 255.0 * (view / 255.0) ** gamma
+        if effects["colour_cast"]:
+            view = view * rng.uniform(1 - config.max_colour_cast, 1 + config.max_colour_cast,
+                                      3).astype(np.float32)
+        if effects["vignetting"]:
+            centre = (rng.uniform(0.4, 0.6) * width, rng.uniform(0.4, 0.6) * height)
+            strength = rng.uniform(0, config.max_vignetting)
+            view = view * _vignette(height, width, strength, centre)
+        if effects["sensor_noise"]:
+            read = rng.uniform(0, config.max_sensor_noise)
+            shot_gain = rng.uniform(0, config.max_sensor_noise) ** 2 / 128.0  # var per level
+            std = np.sqrt(read * read + shot_gain * np.clip(view, 0, 255))
+            view = view + std * rng.standard_normal(view.shape, dtype=np.float32)
+        view = np.clip(np.rint(view), 0, 255).astype(np.uint8)
+        if effects["jpeg"]:
+            quality = int(rng.integers(config.jpeg_quality_range[0],
+                                       config.jpeg_quality_range[1] + 1))
+            _, encoded = cv2.imencode(".jpg", cv2.cvtColor(view, cv2.COLOR_RGB2BGR),
+                                      [cv2.IMWRITE_JPEG_QUALITY, quality])
+            view = cv2.cvtColor(cv2.imdecode(encoded, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
+        views.append(view)
+    return views[0], views[1]
+
+
 def augment(left, right, disparity, valid, config: AugmentConfig, rng: np.random.Generator):
     """Run the full augmentation; returns crop-sized uint8 views, float32 disparity, bool valid.
 
@@ -154,5 +214,6 @@ def augment(left, right, disparity, valid, config: AugmentConfig, rng: np.random
     left, right, disparity, valid = random_crop(left, right, disparity, valid,
                                                 config.crop_size, rng)
     right = erase_right_patches(right, config, rng)
+    left, right = camera_effects(left, right, config, rng)
     return (np.ascontiguousarray(left), np.ascontiguousarray(right),
             np.ascontiguousarray(disparity), np.ascontiguousarray(valid))

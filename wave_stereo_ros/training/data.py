@@ -52,15 +52,19 @@ def parse_source_spec(spec: str) -> Tuple[str, str, float]:
 
 # Largest synthetic disparity as a fraction of the scene width. Public stereo sets (SceneFlow,
 # KITTI, Middlebury) rarely exceed a quarter of the width; beyond it most of a small crop's
-# pixels leave the right view and teach nothing about matching.
+# pixels leave the right view and teach nothing about matching. The occasional near object
+# may reach NEAR_DISPARITY_FRACTION, which leaves part of it in both views.
 MAX_DISPARITY_FRACTION = 0.25
+NEAR_DISPARITY_FRACTION = 0.6
 
 
 def synthetic_config_for(crop_size: Sequence[int], margin: float = 1.25) -> SyntheticConfig:
     """Render scenes a little larger than the crop so scale augmentation has room."""
     height, width = (int(np.ceil(side * margin)) for side in crop_size)
+    near = min(SyntheticConfig.near_max_disparity, NEAR_DISPARITY_FRACTION * width)
     return SyntheticConfig(height=height, width=width,
-                           max_disparity=float(min(160.0, MAX_DISPARITY_FRACTION * width)))
+                           max_disparity=float(min(160.0, MAX_DISPARITY_FRACTION * width)),
+                           near_max_disparity=float(near))
 
 
 def build_source(spec: str, crop_size: Sequence[int], seed: int,

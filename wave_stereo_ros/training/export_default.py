@@ -44,9 +44,10 @@ def export_weights(checkpoint: Path, out: Path, hardware: str) -> Dict:
         "world_size": int(meta.get("world_size", 1)),
         "hardware": hardware,
         "source_checkpoint": str(checkpoint),
-        **{k: args[k] for k in ("seed", "dataset", "steps", "batch_size", "crop", "train_iters",
-                                "lr", "pct_start", "weight_decay", "clip", "edge_weight",
-                                "init_weights") if k in args},
+        **{k: args[k] for k in ("seed", "dataset", "steps", "batch_size", "crop", "final_crop",
+                                "final_crop_from", "train_iters", "lr", "pct_start",
+                                "weight_decay", "clip", "edge_weight", "init_weights",
+                                "precision") if k in args},
     }
     record["dataset"] = record.get("dataset") or ["synthetic"]
     record["lineage"] = list(meta.get("lineage", []))
@@ -73,6 +74,10 @@ def model_card(record: Dict, scores: Dict, train_rows, val_rows) -> str:
         return sum(r[key] for r in recent) / len(recent) if recent else float("nan")
     beats = scores["wave_stereo"][0]["bad3"] < scores["sgbm"]["bad3"]
     crop = record.get("crop", ["?", "?"])
+    final_crop = record.get("final_crop")
+    crops = f"crop {crop[0]}×{crop[1]}" + (
+        f" ({final_crop[0]}×{final_crop[1]} from step {record['final_crop_from']})"
+        if final_crop else "")
     lines = [
         "# WAVE-Stereo default weights (`default.pth`)",
         "",
@@ -86,8 +91,8 @@ def model_card(record: Dict, scores: Dict, train_rows, val_rows) -> str:
         f"- data: {', '.join(record['dataset'])}",
         f"- steps: {record['step']} of a {record.get('steps', '?')}-step OneCycle schedule, "
         f"batch {record.get('batch_size', '?')} × {record['world_size']} process(es), "
-        f"crop {crop[0]}×{crop[1]}, {record.get('train_iters', '?')} GRU iterations in "
-        f"training",
+        f"{crops}, {record.get('train_iters', '?')} GRU iterations in training, precision "
+        f"{record.get('precision', 'not recorded')}",
         f"- optimiser: AdamW, peak lr {record.get('lr', '?')}, weight decay "
         f"{record.get('weight_decay', '?')}, gradient clip {record.get('clip', '?')}, "
         f"edge-loss weight {record.get('edge_weight', 0.0)}",

@@ -11,7 +11,8 @@ Many GPUs or nodes: the same script under ``torchrun`` (it reads RANK/WORLD_SIZE
 
 Each process owns one device (nccl on CUDA, gloo on CPU) and one DistributedSampler shard;
 only rank 0 writes logs and checkpoints. ``--batch-size`` is per process. A run stopped by
-SIGTERM/SIGINT or ``--max-minutes`` saves a resumable checkpoint first.
+SIGTERM/SIGINT or ``--max-minutes`` saves a resumable checkpoint first; ``--resume`` continues
+it with the settings it stored, so only the run-control flags come from the command line.
 """
 
 import argparse
@@ -31,6 +32,7 @@ import torch.distributed as dist
 from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader, DistributedSampler
 
+from ..inference.device import PRECISIONS, resolve_precision
 from ..inference.preprocess import crop_padding, normalize_and_pad, padding_for
 from ..model import (
     CheckpointError,
@@ -40,6 +42,7 @@ from ..model import (
     save_checkpoint,
 )
 from ..offline.metrics import error_counts
+from ..settings import DEFAULTS
 from .augment import AugmentConfig
 from .data import TrainingMixture, build_source, synthetic_config_for
 from .loss import sequence_loss, valid_mask
@@ -61,6 +64,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--steps", type=int, default=200_000, help="total optimiser steps")
     p.add_argument("--batch-size", type=int, default=8, help="pairs per process and step")
     p.add_argument("--crop", type=int, nargs=2, default=(320, 720), metavar=("H", "W"))
+    p.add_argument("--final-crop", type=int, nargs=2, default=None, metavar=("H", "W"),
+                   help="crop from --final-crop-from on, within the same OneCycle schedule")
+    p.add_argument("--final-crop-from", type=int, default=None, metavar="STEP",
+                   help="number of steps trained on --crop before --final-crop takes over")
     p.add_argument("--train-iters", type=int, default=12, help="GRU iterations in training")
     p.add_argument("--lr", type=float, default=1e-4, help="OneCycleLR peak learning rate")
     p.add_argument("--pct-start", type=float, default=0.01, help="OneCycleLR warm-up share")
@@ -74,8 +81,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=2, help="DataLoader workers per process")
     p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: default)")
     p.add_argument("--device", default="auto", help="auto, cpu, cuda or cuda:N")
-    p.add_argument("--amp", choices=("auto", "on", "off"), default="auto",
-                   help="mixed precision (auto: on for CUDA)")
+    p.add_argument("--precision", choices=("auto",) + tuple(PRECISIONS), default="auto",
+                   help="autocast dtype of the forward pass (the loss stays fp32); auto: bf16 "
+                        "on CUDA where supported, else fp16 on CUDA, fp32 on CPUs")
     p.add_argument("--init-weights", type=Path, default=None,
                    help="start from these weights (fine-tuning a released checkpoint or ours); "
                         "fresh optimiser and schedule")
@@ -151,7 +159,11 @@ def network_input(images: torch.Tensor) -> torch.Tensor:
     return normalize_and_pad(images, padding_for(tuple(images.shape[-2:])))
 
 
-PHASE_KEYS = ("steps", "batch_size", "crop", "train_iters", "lr", "dataset", "seed")
+PHASE_KEYS = ("steps", "batch_size", "crop", "final_crop", "final_crop_from", "train_iters",
+              "lr", "dataset", "seed", "precision")
+# The flags a resumed run takes from the command line; all others come from its checkpoint.
+RUN_CONTROL = ("out", "resume", "device", "workers", "threads", "log_every", "save_every",
+               "val_every", "max_minutes", "stop_at")
 
 
 def earlier_phases(path, meta) -> List[Dict]:
@@ -193,8 +205,57 @@ def build_model(args, resume: Optional[Path]) -> Tuple[WaveStereo, List[Dict], D
         lineage, run_state = earlier_phases(args.init_weights, meta), {}
     else:
         model, lineage, run_state = WaveStereo(WaveStereoConfig()), [], {}
-    model.config.train_iters = args.train_iters
     return model, lineage, run_state
+
+
+def _plain(value):
+    """Compare flag values as the checkpoint stores them (lists, strings for paths)."""
+    if isinstance(value, tuple):
+        return list(value)
+    return str(value) if isinstance(value, Path) else value
+
+
+def _as_typed(value) -> str:
+    """Write a flag value the way it is typed on the command line."""
+    return " ".join(map(str, value)) if isinstance(value, (list, tuple)) else str(value)
+
+
+def adopt_run_settings(args, stored: Dict, path: Path, report: bool = True) -> None:
+    """Take every setting but run control from the resumed run, so its schedule goes on.
+
+    A command-line value that is not the flag's default and differs from the stored one is
+    reported and ignored; a default is replaced silently. Settings an older checkpoint does
+    not store keep the command line's value.
+    """
+    defaults = build_parser()
+    for name, value in stored.items():
+        if name in RUN_CONTROL or not hasattr(args, name):
+            continue
+        given = getattr(args, name)
+        if report and _plain(given) not in (_plain(value), _plain(defaults.get_default(name))):
+            print(f"train: warning: --{name.replace('_', '-')} {_as_typed(given)} differs from "
+                  f"the {_as_typed(value)} that {path} was run with; resuming with "
+                  f"{_as_typed(value)}", file=sys.stderr)
+        setattr(args, name, value)
+
+
+def training_precision(precision: str, device: torch.device) -> str:
+    """Resolve --precision auto for this device (recorded, so the model card names it)."""
+    if precision == "auto":
+        if device.type != "cuda":
+            return "fp32"
+        return "bf16" if torch.cuda.is_bf16_supported() else "fp16"
+    resolve_precision(precision, device)  # refuses fp16 off CUDA, bf16 where unsupported
+    return precision
+
+
+def crop_at(args, step: int) -> Tuple[Tuple[int, int], int]:
+    """Return the crop of the steps after `step` done ones, and the step count it lasts to."""
+    if args.final_crop is None:
+        return tuple(args.crop), args.steps
+    if step < args.final_crop_from:
+        return tuple(args.crop), args.final_crop_from
+    return tuple(args.final_crop), args.steps
 
 
 def build_optimiser(model, args):
@@ -218,8 +279,7 @@ def rng_state(device: torch.device) -> Dict[str, torch.Tensor]:
 def save_resumable(path: Path, model, optimiser, scheduler, scaler, step: int, args,
                    device: torch.device, wall_seconds: float, lineage: List[Dict]):
     """Write everything needed to continue exactly here, atomically (tmp file + rename)."""
-    run_args = {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()}
-    run_args["crop"] = list(args.crop)
+    run_args = {k: _plain(v) for k, v in vars(args).items()}
     tmp = path.with_suffix(".tmp")
     save_checkpoint(tmp, model, optimiser=optimiser.state_dict(),
                     scheduler=scheduler.state_dict(), scaler=scaler.state_dict(), step=step,
@@ -236,10 +296,6 @@ def restore_run(path: Path, run_state: Dict, optimiser, scheduler, scaler,
     if missing:
         raise ValueError(f"{path} is a weights file, not a resumable run checkpoint (no "
                          f"{', '.join(missing)}); use --init-weights to start from it instead")
-    if run_state["scheduler"]["total_steps"] != scheduler.total_steps:
-        raise ValueError(f"{path} was saved by a run of "
-                         f"{run_state['scheduler']['total_steps'] - 1} steps; resume with the "
-                         f"same --steps (or --init-weights to restart)")
     optimiser.load_state_dict(run_state["optimiser"])
     scheduler.load_state_dict(run_state["scheduler"])
     scaler.load_state_dict(run_state["scaler"])
@@ -291,10 +347,14 @@ def batch_metrics(prediction: torch.Tensor, ground_truth, valid, max_disp) -> Di
 
 
 @torch.no_grad()
-def validate(model: WaveStereo, args, device) -> Dict[str, float]:
-    """Score the model on held-out synthetic scenes (never on the Motorcycle check)."""
-    crop_h, crop_w = args.crop
-    scenes = SyntheticStereoDataset(args.val_samples, synthetic_config_for(args.crop),
+def validate(model: WaveStereo, args, device, crop: Tuple[int, int]) -> Dict[str, float]:
+    """Score the model on held-out synthetic scenes (never on the Motorcycle check).
+
+    The scenes are cut to the crop in force; the network runs the engine's default number
+    of iterations, whatever --train-iters is, so the numbers match deployment.
+    """
+    crop_h, crop_w = crop
+    scenes = SyntheticStereoDataset(args.val_samples, synthetic_config_for(crop),
                                     args.seed + VALIDATION_SEED_OFFSET)
     was_training = model.training
     model.eval()
@@ -304,8 +364,9 @@ def validate(model: WaveStereo, args, device) -> Dict[str, float]:
         window = (slice(0, crop_h), slice(0, crop_w))
         tensors = [torch.from_numpy(np.ascontiguousarray(v[window])).permute(2, 0, 1)[None]
                    for v in (left, right)]
-        pred = model(network_input(tensors[0].to(device)), network_input(tensors[1].to(device)))
-        final = crop_padding(pred.disparity, padding_for(tuple(args.crop)))
+        pred = model(network_input(tensors[0].to(device)), network_input(tensors[1].to(device)),
+                     iterations=DEFAULTS["iterations"])
+        final = crop_padding(pred.disparity, padding_for(crop))
         counts = error_counts(final[0, 0].float().cpu().numpy(), disparity[window])
         total = counts if total is None else total + counts
     model.train(was_training)
@@ -347,23 +408,66 @@ def train(args) -> Dict[str, float]:
         dist_info.close()
 
 
-def _train(args, dist_info: Distributed, device: torch.device) -> Dict[str, float]:
-    augment_config = AugmentConfig(crop_size=tuple(args.crop))
-    sources = [build_source(spec, args.crop, args.seed) for spec in args.dataset or ["synthetic"]]
-    dataset = TrainingMixture(sources, augment_config, args.epoch_samples, args.seed)
-    batches_per_epoch = len(dataset) // (args.batch_size * dist_info.world)
-    if batches_per_epoch < 1:
-        raise ValueError("--epoch-samples is smaller than one global batch; raise it")
+def train_step(network, model: WaveStereo, batch, optimiser, scheduler, scaler, args,
+               device: torch.device):
+    """Run one optimiser step on a batch at --precision; the loss is computed in fp32.
 
+    Returns the loss parts, the gradient norm, and the final prediction with its ground
+    truth and mask (for the log). The step benchmark times exactly this.
+    """
+    if args.freeze_bn:
+        for module in model.modules():
+            if isinstance(module, torch.nn.modules.batchnorm._BatchNorm):
+                module.eval()
+    left = network_input(batch["left"].to(device, non_blocking=True))
+    right = network_input(batch["right"].to(device, non_blocking=True))
+    gt = batch["disparity"].to(device, non_blocking=True)
+    valid = batch["valid"].to(device, non_blocking=True)
+    autocast = (nullcontext() if args.precision == "fp32" else
+                torch.autocast(device.type, dtype=resolve_precision(args.precision, device)))
+    with autocast:
+        pred = network(left, right, iterations=args.train_iters)
+    pad = padding_for(tuple(batch["left"].shape[-2:]))
+    iterations = [crop_padding(d, pad).float() for d in pred.iteration_disparities]
+    losses = sequence_loss(crop_padding(pred.init_disparity, pad).float(), iterations,
+                           gt, valid, max_disparity=model.config.max_disp,
+                           edge_weight=args.edge_weight)
+    optimiser.zero_grad(set_to_none=True)
+    scaler.scale(losses["loss"]).backward()
+    scaler.unscale_(optimiser)
+    grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(), args.clip)
+    scaler.step(optimiser)
+    scaler.update()
+    scheduler.step()
+    return losses, grad_norm, iterations[-1], gt, valid
+
+
+def _train(args, dist_info: Distributed, device: torch.device) -> Dict[str, float]:
     resume = resume_path(args)
     model, lineage, run_state = build_model(args, resume)
+    if resume is not None:
+        adopt_run_settings(args, run_state.get("args", {}), resume, report=dist_info.main)
+    args.precision = training_precision(args.precision, device)
+    model.config.train_iters = args.train_iters
+    batches_per_epoch = args.epoch_samples // (args.batch_size * dist_info.world)
+    if batches_per_epoch < 1:
+        raise ValueError("--epoch-samples is smaller than one global batch; raise it")
+    mixtures: Dict[Tuple[int, int], TrainingMixture] = {}
+
+    def mixture(crop: Tuple[int, int]) -> TrainingMixture:
+        # Item i is the same scene and augmentation draw at every crop size.
+        if crop not in mixtures:
+            sources = [build_source(spec, crop, args.seed)
+                       for spec in args.dataset or ["synthetic"]]
+            mixtures[crop] = TrainingMixture(sources, AugmentConfig(crop_size=crop),
+                                             args.epoch_samples, args.seed)
+        return mixtures[crop]
+
+    mixture(crop_at(args, 0)[0])  # open the datasets first: a bad path fails before the run
     model.to(device)
     model.train()
     optimiser, scheduler = build_optimiser(model, args)
-    use_amp = args.amp == "on" or (args.amp == "auto" and device.type == "cuda")
-    amp_dtype = (torch.bfloat16 if device.type == "cuda" and torch.cuda.is_bf16_supported()
-                 else torch.float16)
-    scaler = torch.amp.GradScaler(device.type, enabled=use_amp and amp_dtype == torch.float16)
+    scaler = torch.amp.GradScaler(device.type, enabled=args.precision == "fp16")
 
     args.out.mkdir(parents=True, exist_ok=True)
     step, wall_before = 0, 0.0
@@ -394,42 +498,25 @@ def _train(args, dist_info: Distributed, device: torch.device) -> Dict[str, floa
     end = min(args.steps, args.stop_at) if args.stop_at > 0 else args.steps
     pause = False
     while step < end and not pause:
+        # One loader per epoch, stopped where the crop changes so the next one serves it.
+        crop, crop_end = crop_at(args, step)
+        dataset = mixture(crop)
         epoch, offset = divmod(step, batches_per_epoch)
-        indices = epoch_indices(dataset, dist_info, args.seed, epoch)[offset * args.batch_size:]
+        first = offset * args.batch_size
+        last = first + (min(end, crop_end) - step) * args.batch_size
+        indices = epoch_indices(dataset, dist_info, args.seed, epoch)[first:last]
         loader = DataLoader(dataset, batch_size=args.batch_size, sampler=indices,
                             num_workers=args.workers, drop_last=True,
                             pin_memory=device.type == "cuda")
         for batch in loader:
-            if args.freeze_bn:
-                for module in model.modules():
-                    if isinstance(module, torch.nn.modules.batchnorm._BatchNorm):
-                        module.eval()
-            left = network_input(batch["left"].to(device, non_blocking=True))
-            right = network_input(batch["right"].to(device, non_blocking=True))
-            gt = batch["disparity"].to(device, non_blocking=True)
-            valid = batch["valid"].to(device, non_blocking=True)
-            autocast = (torch.autocast(device.type, dtype=amp_dtype) if use_amp
-                        else nullcontext())
-            with autocast:
-                pred = network(left, right, iterations=args.train_iters)
-            pad = padding_for(tuple(args.crop))
-            iterations = [crop_padding(d, pad).float() for d in pred.iteration_disparities]
-            losses = sequence_loss(crop_padding(pred.init_disparity, pad).float(), iterations,
-                                   gt, valid, max_disparity=model.config.max_disp,
-                                   edge_weight=args.edge_weight)
-            optimiser.zero_grad(set_to_none=True)
-            scaler.scale(losses["loss"]).backward()
-            scaler.unscale_(optimiser)
-            grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(), args.clip)
-            scaler.step(optimiser)
-            scaler.update()
-            scheduler.step()
+            losses, grad_norm, final, gt, valid = train_step(
+                network, model, batch, optimiser, scheduler, scaler, args, device)
             step += 1
             window_samples += args.batch_size * dist_info.world
 
             if step % args.log_every == 0 or step == args.steps:
                 scalars = {k: dist_info.mean(v).item() for k, v in losses.items()}
-                scalars.update(batch_metrics(iterations[-1], gt, valid, model.config.max_disp))
+                scalars.update(batch_metrics(final, gt, valid, model.config.max_disp))
                 elapsed = time.monotonic() - window_start
                 last_row = {"step": step, "loss": scalars["loss"],
                             "initial": scalars["initial"], "final_l1": scalars["final_l1"],
@@ -447,7 +534,7 @@ def _train(args, dist_info: Distributed, device: torch.device) -> Dict[str, floa
             if progress is not None:
                 progress.update(1)
             if args.val_every and step % args.val_every == 0 and dist_info.main:
-                log.write("val", {"step": step, **validate(model, args, device)})
+                log.write("val", {"step": step, **validate(model, args, device, crop)})
             pause = dist_info.any(stop.requested or step >= end or (
                 args.max_minutes > 0 and time.monotonic() - started > 60 * args.max_minutes))
             if step % args.save_every == 0 or pause:
@@ -468,8 +555,13 @@ def main(argv=None) -> int:
         if getattr(args, name) < 1:
             print(f"train: --{name.replace('_', '-')} must be >= 1", file=sys.stderr)
             return 2
+    if (args.final_crop is None) != (args.final_crop_from is None):
+        print("train: --final-crop and --final-crop-from go together", file=sys.stderr)
+        return 2
     try:
         AugmentConfig(crop_size=tuple(args.crop))
+        if args.final_crop is not None:
+            AugmentConfig(crop_size=tuple(args.final_crop))
         summary = train(args)
     except (ValueError, CheckpointError) as exc:
         print(f"train: error: {exc}", file=sys.stderr)
