@@ -9,6 +9,7 @@ import pytest
 from wave_stereo_ros.training.augment import (
     AugmentConfig,
     augment,
+    camera_effects,
     erase_right_patches,
     random_crop,
     scale_and_stretch,
@@ -18,9 +19,12 @@ from wave_stereo_ros.training.synthetic import SyntheticConfig, SyntheticStereoD
 SCENES = SyntheticStereoDataset(10, SyntheticConfig(height=96, width=160, max_disparity=40.0,
                                                     min_disparity_span=30.0,
                                                     non_lambertian_probability=0.0), seed=11)
+NO_CAMERA = dict(gamma_probability=0.0, colour_cast_probability=0.0, vignetting_probability=0.0,
+                 sensor_noise_probability=0.0, jpeg_probability=0.0)
 NO_PHOTOMETRIC = dict(asymmetric_colour_probability=0.0, brightness=0.0, contrast=0.0,
                       saturation=0.0, hue=0.0, grayscale_probability=0.0, blur_probability=0.0,
-                      noise_probability=0.0, erase_probability=0.0)
+                      noise_probability=0.0, erase_probability=0.0, **NO_CAMERA)
+GREY = np.full((64, 128, 3), 128, np.uint8)
 
 
 def near_layer_edges(layer_ids, radius=6):
@@ -111,6 +115,19 @@ def test_photometric_changes_leave_disparity_alone_and_same_seed_repeats():
     plain = augment(left, right, disparity, valid,
                     dataclasses.replace(config, **NO_PHOTOMETRIC), np.random.default_rng(5))
     assert not np.array_equal(first[0], plain[0])
+    # At scale 1 the output maps are a window of the input's, bit for bit. Photometric draws
+    # shift the random stream and so the window; find it through the disparity.
+    kept = np.where(valid, disparity, 0).astype(np.float32)
+    windows = np.lib.stride_tricks.sliding_window_view(kept, first[2].shape)
+    found = []
+    for out in (first, plain):
+        rows, cols = np.nonzero(np.all(windows == out[2], axis=(2, 3)))
+        assert len(rows) == 1  # the disparity is that window's, unchanged
+        found.append((slice(rows[0], rows[0] + 64), slice(cols[0], cols[0] + 128)))
+        np.testing.assert_array_equal(out[3], valid[found[-1]])
+    # ...while the photometric changes did alter that window's colours, and plain did not.
+    assert np.abs(first[0].astype(int) - left[found[0]]).mean() > 1.0
+    np.testing.assert_array_equal(plain[0], left[found[1]])
 
 
 def test_erasing_paints_right_patches_with_the_mean_colour():
@@ -137,3 +154,67 @@ def test_invalid_ground_truth_stays_invalid():
 def test_bad_crop_is_rejected():
     with pytest.raises(ValueError, match="at least 32x32"):
         AugmentConfig(crop_size=(16, 128))
+
+
+def camera_only(**effects):
+    return AugmentConfig(crop_size=(64, 128), **{**NO_CAMERA, **effects})
+
+
+def test_gamma_and_colour_cast_stay_in_range_and_differ_between_views():
+    # Mid-grey 128 becomes 255·(128/255)^γ·g with γ in 2^±0.3 and g in 1 ± 0.08 per channel.
+    config = camera_only(gamma_probability=1.0, colour_cast_probability=1.0)
+    low = 255 * (128 / 255) ** (2 ** 0.3) * 0.92
+    high = 255 * (128 / 255) ** (2 ** -0.3) * 1.08
+    left, right = camera_effects(GREY, GREY, config, np.random.default_rng(0))
+    for view in (left, right):
+        assert (view == view[0, 0]).all()  # no spatial effect
+        assert low - 0.5 <= view.min() and view.max() <= high + 0.5
+        assert len(set(view[0, 0])) > 1  # a cast, not a grey gain
+    assert not np.array_equal(left, right)
+
+
+def test_vignetting_darkens_the_corners_by_at_most_its_strength():
+    config = camera_only(vignetting_probability=1.0, max_vignetting=0.4)
+    left, right = camera_effects(GREY, GREY, config, np.random.default_rng(1))
+    for view in (left, right):
+        centre, corner = float(view[32, 64, 0]), float(view[0, 0, 0])
+        assert centre >= 128 * (1 - 0.4 * 0.04) - 0.5  # r² <= 0.04 this near the centre
+        # The centre may sit 10 % off the middle, so a corner's r² reaches 1.44.
+        assert 128 * (1 - 0.4 * 1.44) - 0.5 <= corner < centre
+    assert not np.array_equal(left, right)
+
+
+def test_sensor_noise_is_independent_per_view_and_bounded():
+    config = camera_only(sensor_noise_probability=1.0, max_sensor_noise=4.0)
+    left, right = camera_effects(GREY, GREY, config, np.random.default_rng(2))
+    noise = [view.astype(np.float64) - 128 for view in (left, right)]
+    for n in noise:
+        assert abs(n.mean()) < 0.3
+        assert 0.1 < n.std() <= np.hypot(4.0, 4.0)
+    assert abs(np.corrcoef(noise[0].ravel(), noise[1].ravel())[0, 1]) < 0.1
+
+
+def test_jpeg_leaves_8x8_block_edges():
+    left, right, _, _ = smooth_pair(0)
+    left = np.ascontiguousarray(left[:64, :128])
+    config = camera_only(jpeg_probability=1.0, jpeg_quality_range=(30, 30))
+    coded, _ = camera_effects(left, left, config, np.random.default_rng(0))
+    error = coded.astype(np.float64) - left
+    jumps = np.abs(np.diff(error, axis=1)).mean(axis=(0, 2))  # jumps[j]: column j to j + 1
+    at_edges = jumps[7::8].mean()
+    inside = np.delete(jumps, np.s_[7::8]).mean()
+    assert np.abs(error).mean() > 0.3
+    assert at_edges > 1.5 * inside
+
+
+def test_camera_effects_leave_geometry_alone():
+    left, right, disparity, valid = smooth_pair(3)
+    base = AugmentConfig(crop_size=(64, 128), **NO_PHOTOMETRIC)
+    camera = dataclasses.replace(base, gamma_probability=1.0, colour_cast_probability=1.0,
+                                 vignetting_probability=1.0, sensor_noise_probability=1.0,
+                                 jpeg_probability=1.0)
+    plain = augment(left, right, disparity, valid, base, np.random.default_rng(4))
+    shot = augment(left, right, disparity, valid, camera, np.random.default_rng(4))
+    np.testing.assert_array_equal(plain[2], shot[2])
+    np.testing.assert_array_equal(plain[3], shot[3])
+    assert np.abs(plain[0].astype(int) - shot[0]).mean() > 1.0

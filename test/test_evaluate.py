@@ -4,23 +4,27 @@ The stub engine answers the synthetic ground truth plus a known error per row cl
 +0.5, −1.5, +2.5, −3.25 px and a hole (NaN), cycling over rows. Ground truth is 60–62.4 px,
 so 3.25 px exceeds both D1 thresholds (3 px and 5 %) in raw d — but not if the 6 px cx
 offset of the Middlebury-like layouts were left in (5 % of 66 is 3.3), which the D1 check
-therefore also guards.
+therefore also guards. One round trip runs the real network (bundled weights) through the
+``replay_bag`` command line instead, on textured pairs with a constant known shift.
 """
 
 import json
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 from test_datasets import BUILDERS, HAS_NONOCC, expected_gt, ground_truth, nonocc_mask
 
 from wave_stereo_ros.inference.result import StereoResult
-from wave_stereo_ros.offline import dataset_to_bag, evaluate
+from wave_stereo_ros.offline import dataset_to_bag, evaluate, replay_bag, visualize
 from wave_stereo_ros.offline.datasets import FORMATS
+from wave_stereo_ros.offline.datasets._common import finish_sample
 from wave_stereo_ros.offline.replay_bag import ReplayOptions, replay
 from wave_stereo_ros.pipeline.bagio import BagError
 
 ROW_ERRORS = (0.5, -1.5, 2.5, -3.25, np.nan)
+SHIFT_PX = 8  # disparity of the shifted pairs below (raw d = xL − xR)
 
 
 class ErrorPatternEngine:
@@ -46,6 +50,29 @@ class ErrorPatternEngine:
                             network_size=(height, width), scale=1.0, iterations=8,
                             pgcp_injections=2, device=self.device, precision=self.precision,
                             timings_ms={"total": 1.0})
+
+
+def shifted_pair(seed, height=64, width=96, shift=SHIFT_PX):
+    """Return a smooth random texture seen with disparity ``shift`` everywhere, and its GT.
+
+    The left view's first ``shift`` columns have no match in the right view: unknown GT.
+    """
+    rng = np.random.default_rng(seed)
+    wide = cv2.GaussianBlur(rng.integers(0, 256, (height, width + shift, 3)).astype(np.float32),
+                            (0, 0), 1.0)
+    wide = (255 * (wide - wide.min()) / (wide.max() - wide.min())).astype(np.uint8)
+    gt = np.full((height, width), float(shift), np.float32)
+    gt[:, :shift] = np.nan
+    return np.ascontiguousarray(wide[:, :width]), np.ascontiguousarray(wide[:, shift:]), gt
+
+
+def write_shifted_pair_bag(path, frames, height=64, width=96):
+    """Write ``frames`` shifted pairs with GT as dataset_to_bag does (cx offset 2 px, f 80 px)."""
+    samples = [finish_sample(f"shifted{index}", *shifted_pair(index, height, width), None,
+                             80.0, 0.1, width / 2, width / 2 - 2.0, height / 2)
+               for index in range(frames)]
+    assert dataset_to_bag.write_bag(samples, path) == frames
+    return path
 
 
 def expected_metrics(gt, mask=None):
@@ -121,6 +148,100 @@ def test_round_trip_metrics_equal_the_constructed_errors(format, tmp_path, capsy
     error_map = cv2.imread(str(files_dir / [n for n in pngs if n.endswith("_error.png")][0]))
     frame_width = ground_truth().shape[1]
     assert error_map.shape[1] > frame_width + 40  # the frame plus its colour bar and labels
+
+
+def test_pictures_carry_the_frames_metrics_and_a_colour_bar_in_px(tmp_path, monkeypatch):
+    _, names, output_bag = run_round_trip("middlebury", tmp_path)
+    figures = []
+    write_figure = evaluate.write_figure
+
+    def recording(path, rgb, colour_map, low, high, unit, title):
+        figures.append((Path(path), rgb.shape[:2], colour_map, (low, high), unit, title))
+        write_figure(path, rgb, colour_map, low, high, unit, title)
+
+    monkeypatch.setattr(evaluate, "write_figure", recording)
+    evaluate.evaluate(output_bag, tmp_path / "eval", evaluate.EvaluationOptions(
+        gt_topic="/stereo/gt/disparity"))
+    # Every frame has the pattern's metrics (see the round numbers above); GT 60.125–62.4375.
+    scores = "EPE 1.94 px, bad-1 80.0 %, bad-3 40.0 %, D1 40.0 %, density 80.0 %"
+    assert len(figures) == 2 * len(names)
+    for index, name in enumerate(names):
+        stem = f"{index:05d}_{name.replace('/', '_')}"
+        (disparity, *d_rest), (error, *e_rest) = figures[2 * index:2 * index + 2]
+        assert (disparity.name, error.name) == (f"{stem}_disparity.png", f"{stem}_error.png")
+        size, colour_map, value_range, unit, title = d_rest
+        assert (colour_map, unit) == ("turbo", "disparity (px)")
+        assert value_range == pytest.approx((60.125, 62.4375))
+        assert title.split("\n") == [f"{name}: predicted disparity (black = invalid)", scores]
+        _, colour_map, value_range, unit, title = e_rest
+        assert (colour_map, unit) == ("inferno", "|error| (px)")
+        assert value_range == (0.0, visualize.ERROR_SCALE_PX)
+        assert title.split("\n") == [
+            f"{name}: |prediction - ground truth| (white = hole, black = not scored)", scores]
+        for path in (disparity, error):
+            assert cv2.imread(str(path)).shape[1] > size[1] + 40  # the frame plus its bar
+
+
+def test_write_figure_draws_the_title_and_a_colour_bar_labelled_in_the_unit(tmp_path,
+                                                                         monkeypatch):
+    from matplotlib.figure import Figure
+
+    drawn = []
+    savefig = Figure.savefig
+
+    def recording(figure, *args, **kwargs):
+        drawn.append([(axis.get_label(), axis.get_title(), axis.get_ylabel(), axis.get_ylim())
+                      for axis in figure.axes])
+        return savefig(figure, *args, **kwargs)
+
+    monkeypatch.setattr(Figure, "savefig", recording)
+    rgb = visualize.colourise_disparity(ground_truth(), 60.0, 62.5)
+    path = tmp_path / "frame.png"
+    visualize.write_figure(path, rgb, "turbo", 60.0, 62.5, "disparity (px)",
+                           "frame0: predicted disparity\nEPE 1.94 px, bad-3 40.0 %")
+    (image_axis, bar_axis), = drawn
+    assert image_axis[1] == "frame0: predicted disparity\nEPE 1.94 px, bad-3 40.0 %"
+    assert bar_axis[0] == "<colorbar>" and bar_axis[2] == "disparity (px)"
+    assert bar_axis[3] == pytest.approx((60.0, 62.5))
+    png = cv2.imread(str(path))
+    assert png.shape[1] > rgb.shape[1] + 40 and png.shape[0] > rgb.shape[0]
+
+
+def test_real_network_replayed_from_the_command_line_scores_a_known_shift(tmp_path, capsys):
+    # replay_bag.main builds its own engine here: the real StereoEngine, bundled weights.
+    frames = 3
+    input_bag = write_shifted_pair_bag(tmp_path / "in", frames)
+    assert replay_bag.main([str(input_bag), str(tmp_path / "out"), "--device", "cpu",
+                            "--iterations", "2"]) == 0
+    printed = capsys.readouterr()
+    assert "replay_bag: engine on cpu (fp32)" in printed.err
+    assert (f"pairs: read {frames}, paired {frames}, processed {frames}, skipped 0; "
+            "messages rejected 0") in printed.out
+    assert evaluate.main([str(tmp_path / "out"), "--gt-topic", "/stereo/gt/disparity",
+                          "--output", str(tmp_path / "eval"), "--max-images", "1"]) == 0
+    summary = json.loads((tmp_path / "eval" / "summary.json").read_text())
+    assert summary["frames"] == frames and summary["missing_predictions"] == 0
+    # Measured with the bundled weights at 2 iterations: EPE 0.56–0.78 px and bad-3 2.3–2.8 %
+    # per pair, every pixel predicted; seeded random weights give an EPE near 74 px.
+    assert summary["epe"] < 2.0 and summary["bad3"] < 10.0 and summary["density"] > 99.0
+    rows = (tmp_path / "eval" / "metrics.csv").read_text().splitlines()
+    header = rows[0].split(",")
+    per_frame = [dict(zip(header, row.split(","))) for row in rows[1:]]
+    assert [row["scene"] for row in per_frame] == [f"shifted{i}" for i in range(frames)]
+    assert all(0 < float(row["epe"]) < 2.0 for row in per_frame)
+    # The scores are those of the engine's own answers: the bag kept d, and the 2 px cx
+    # offset taken out for the DisparityImage was put back.
+    from wave_stereo_ros.inference import StereoEngine
+
+    engine = StereoEngine(device="cpu", iterations=2)
+    errors = []
+    for index in range(frames):
+        left, right, gt = shifted_pair(index)
+        errors.append(np.abs(engine.infer(left, right).disparity - gt)[np.isfinite(gt)])
+    errors = np.concatenate(errors)
+    assert summary["pixels"] == errors.size == frames * 64 * (96 - SHIFT_PX)
+    assert summary["epe"] == pytest.approx(np.nanmean(errors), rel=1e-4)
+    assert summary["bad3"] == pytest.approx(100 * np.mean(~(errors <= 3)), abs=0.05)
 
 
 @pytest.mark.parametrize("storage", ["sqlite3", "mcap"])

@@ -5,7 +5,8 @@ engine; the test's publisher node (`stereo_source`) and subscriber node (`stereo
 in a second context, so every message crosses DDS between two participants. The engine is a
 deterministic winner-take-all matcher: on the synthetic pair below it recovers the known
 disparity exactly, so the published numbers can be checked against the geometry. One test
-runs the real StereoEngine with random weights, where only shapes and settings matter.
+runs the real StereoEngine with seeded random weights (the bundled file hidden), where
+only shapes and settings matter.
 """
 
 import contextlib
@@ -922,10 +923,12 @@ def test_overload_drops_stale_sets_keeps_latency_bounded_and_reports_drops(harne
     assert status['device'] == 'stub'
 
 
-def test_real_engine_with_random_weights_runs_in_the_node():
+def test_real_engine_with_random_weights_runs_in_the_node(monkeypatch, tmp_path, caplog):
     inference = pytest.importorskip('wave_stereo_ros.inference')
     if not hasattr(inference, 'StereoEngine'):
         pytest.fail('wave_stereo_ros.inference.StereoEngine is missing')
+    # As on a checkout without the bundled file, so weights='' falls back to random ones.
+    monkeypatch.setattr(inference.engine, 'DEFAULT_WEIGHTS', tmp_path / 'absent.pth')
 
     def random_engine(**arguments):
         return inference.StereoEngine(**arguments, allow_random_weights=True)
@@ -933,6 +936,7 @@ def test_real_engine_with_random_weights_runs_in_the_node():
     harness = Harness(random_engine, namespace='/real', device='cpu', iterations=2,
                       max_disparity=64)
     try:
+        assert 'running with seeded random weights' in caplog.text
         left, right, _ = synthetic_pair(64, 96)
         stamp, disparity = harness.frame(left=left, right=right, timeout=60.0)
         assert (disparity.image.height, disparity.image.width) == (64, 96)

@@ -1,6 +1,7 @@
 """The training loop: it learns, resumes bit-exactly and runs under torchrun with gloo."""
 
 import csv
+import math
 import os
 import subprocess
 import sys
@@ -26,6 +27,20 @@ def read_rows(path):
         return list(csv.DictReader(handle))
 
 
+def record_forward(monkeypatch):
+    """Log (training, input shape, iterations, autocast dtype) of every network call."""
+    seen = []
+    forward = WaveStereo.forward
+
+    def recording(self, left, right, iterations=None, **kwargs):
+        dtype = torch.get_autocast_dtype("cpu") if torch.is_autocast_enabled("cpu") else None
+        seen.append((self.training, tuple(left.shape), iterations, dtype))
+        return forward(self, left, right, iterations, **kwargs)
+
+    monkeypatch.setattr(WaveStereo, "forward", recording)
+    return seen
+
+
 def test_loss_falls_when_overfitting_one_fixed_batch(tmp_path):
     # Two items per epoch with batch 2: every step sees the same (deterministically
     # augmented) pair of synthetic scenes.
@@ -35,13 +50,17 @@ def test_loss_falls_when_overfitting_one_fixed_batch(tmp_path):
     assert losses[-1] < 0.75 * losses[0]
 
 
-def test_resume_continues_exactly_like_an_uninterrupted_run(tmp_path):
+def test_resume_continues_exactly_like_an_uninterrupted_run(tmp_path, capsys):
+    # Across the crop switch, which the resumed run takes from its checkpoint.
     straight, split = tmp_path / "straight", tmp_path / "split"
-    run(straight, "--steps", "3")
-    run(split, "--steps", "3", "--stop-at", "2")
+    schedule = ("--steps", "3", "--final-crop", "64", "160", "--final-crop-from", "2")
+    run(straight, *schedule)
+    run(split, *schedule, "--stop-at", "2")
     paused_state, paused_meta = read_checkpoint(split / "last.pth")
     assert paused_meta["step"] == 2
-    run(split, "--steps", "3", "--resume", "auto")
+    capsys.readouterr()
+    run(split, "--resume", "auto")
+    assert "warning" not in capsys.readouterr().err  # defaults give way silently
     final_straight, meta_straight = read_checkpoint(straight / "last.pth")
     final_split, meta_split = read_checkpoint(split / "last.pth")
     assert meta_straight["step"] == meta_split["step"] == 3
@@ -53,10 +72,47 @@ def test_resume_continues_exactly_like_an_uninterrupted_run(tmp_path):
     assert rows_straight[-1]["loss"] == rows_split[-1]["loss"]
 
 
-def test_resume_with_a_different_schedule_is_refused(tmp_path):
-    run(tmp_path, "--steps", "2", "--stop-at", "1")
-    with pytest.raises(ValueError, match="same --steps"):
-        run(tmp_path, "--steps", "5", "--resume", "auto")
+def test_resume_takes_the_runs_settings_over_the_command_line(tmp_path, capsys, monkeypatch):
+    run(tmp_path, "--steps", "2", "--stop-at", "1", "--lr", "1e-3")
+    capsys.readouterr()
+    seen = record_forward(monkeypatch)
+    summary = run(tmp_path, "--resume", "auto", "--steps", "5", "--lr", "5e-4", "--crop", "96",
+                  "160", "--batch-size", "1", "--train-iters", "2", "--precision", "bf16",
+                  "--seed", "4")
+    err = capsys.readouterr().err
+    for flag, given, stored in [("--steps", "5", "2"), ("--lr", "0.0005", "0.001"),
+                                ("--crop", "96 160", "64 128"), ("--batch-size", "1", "2"),
+                                ("--train-iters", "2", "1"), ("--precision", "bf16", "fp32"),
+                                ("--seed", "4", "0")]:
+        assert f"{flag} {given} differs from the {stored} " in err
+    # The stored schedule ran: step 2 of 2, batch 2 at 64x128, one iteration, fp32.
+    assert summary["step"] == 2
+    assert seen == [(True, (2, 3, 64, 128), 1, None)]
+    _, meta = read_checkpoint(tmp_path / "last.pth")
+    assert meta["step"] == 2
+    assert {k: meta["args"][k] for k in ("steps", "lr", "crop", "batch_size", "precision")} == {
+        "steps": 2, "lr": 1e-3, "crop": [64, 128], "batch_size": 2, "precision": "fp32"}
+
+
+def test_crop_switches_at_the_given_step_and_validation_follows_at_8_iterations(
+        tmp_path, monkeypatch):
+    seen = record_forward(monkeypatch)
+    run(tmp_path, "--steps", "3", "--final-crop", "96", "160", "--final-crop-from", "2",
+        "--val-every", "1", "--val-samples", "1")
+    trained = [(shape, iterations) for training, shape, iterations, _ in seen if training]
+    validated = [(shape, iterations) for training, shape, iterations, _ in seen if not training]
+    assert trained == [((2, 3, 64, 128), 1)] * 2 + [((2, 3, 96, 160), 1)]
+    assert validated == [((1, 3, 64, 128), 8)] * 2 + [((1, 3, 96, 160), 8)]
+    assert [r["step"] for r in read_rows(tmp_path / "val.csv")] == ["1", "2", "3"]
+
+
+def test_bf16_autocast_on_the_cpu_trains_with_a_finite_loss(tmp_path, monkeypatch):
+    seen = record_forward(monkeypatch)
+    summary = run(tmp_path, "--steps", "1", "--precision", "bf16")
+    assert seen[0][3] == torch.bfloat16
+    assert math.isfinite(summary["loss"]) and summary["loss"] > 0
+    _, meta = read_checkpoint(tmp_path / "last.pth")
+    assert meta["args"]["precision"] == "bf16"
 
 
 def test_resume_rebuilds_the_architecture_its_checkpoint_stores(tmp_path):
@@ -88,21 +144,50 @@ def test_fine_tuning_starts_from_given_weights(tmp_path):
     assert not torch.equal(base["spx_gru.weight"], tuned["spx_gru.weight"])
 
 
-def test_two_process_gloo_ddp_run(tmp_path):
+def mean_abs_difference(first, second):
+    """Mean |Δ| over every floating-point entry of two state dicts."""
+    keys = [k for k in first if first[k].is_floating_point()]
+    total = sum((first[k].double() - second[k].double()).abs().sum().item() for k in keys)
+    return total / sum(first[k].numel() for k in keys)
+
+
+def test_two_process_gloo_ddp_run_averages_gradients_like_one_process_on_both_batches(
+        tmp_path):
+    # BatchNorm frozen: with batch statistics one batch of 2 normalises differently from two
+    # of 1, and only then is one process on the combined batch an exact reference. Rank r
+    # trains on item r of the shuffled epoch, the single process on items 0 and 1.
     torchrun = Path(sys.executable).with_name("torchrun")
     env = dict(os.environ, OMP_NUM_THREADS="1", PYTHONPATH=str(REPO))
+    ddp = tmp_path / "ddp"
     cmd = [str(torchrun), "--standalone", "--nproc_per_node", "2",
-           "-m", "wave_stereo_ros.training.train", "--out", str(tmp_path), "--steps", "2",
-           *TINY]
+           "-m", "wave_stereo_ros.training.train", "--out", str(ddp), "--steps", "2",
+           "--freeze-bn", *TINY]
     cmd[cmd.index("--batch-size") + 1] = "1"
     done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300,
                           cwd=tmp_path)
     assert done.returncode == 0, done.stderr[-3000:]
-    rows = read_rows(tmp_path / "train.csv")  # rank 0 alone writes: one row per step
+    rows = read_rows(ddp / "train.csv")  # rank 0 alone writes: one row per step
     assert [r["step"] for r in rows] == ["1", "2"]
     assert rows[-1]["samples"] == "4"  # 2 steps × 2 processes × batch 1
-    _, meta = read_checkpoint(tmp_path / "last.pth")
+    ddp_state, meta = read_checkpoint(ddp / "last.pth")
     assert meta["step"] == 2 and meta["world_size"] == 2
+
+    run(tmp_path / "combined", "--steps", "2", "--freeze-bn")  # batch 2: items 0 and 1
+    run(tmp_path / "alone", "--steps", "2", "--freeze-bn", "--batch-size", "1")  # item 0
+    combined = read_rows(tmp_path / "combined" / "train.csv")
+    alone = read_rows(tmp_path / "alone" / "train.csv")
+    # rank 0 logs the norm of the gradient it stepped with: the average of both ranks' (the
+    # combined batch's), not that of its own item. Measured: equal to 8 digits; 1.7 % apart.
+    for mine, reference in zip(rows, combined):
+        assert float(mine["grad_norm"]) == pytest.approx(float(reference["grad_norm"]),
+                                                         rel=1e-5)
+        assert float(mine["loss"]) == pytest.approx(float(reference["loss"]), rel=1e-5)
+    assert abs(float(alone[0]["grad_norm"]) / float(rows[0]["grad_norm"]) - 1) > 1e-3
+    # So are the weights after two steps (mean |Δ| measured 1.7e-11 against 1.3e-5).
+    combined_state, _ = read_checkpoint(tmp_path / "combined" / "last.pth")
+    alone_state, _ = read_checkpoint(tmp_path / "alone" / "last.pth")
+    assert mean_abs_difference(ddp_state, combined_state) < 1e-3 * mean_abs_difference(
+        ddp_state, alone_state)
 
 
 def test_command_line_rejects_bad_values(tmp_path, capsys):
@@ -111,3 +196,19 @@ def test_command_line_rejects_bad_values(tmp_path, capsys):
     assert "at least 32x32" in capsys.readouterr().err
     assert main(["--out", str(tmp_path), "--dataset", "nosuch:/x"]) == 1
     assert "unknown format" in capsys.readouterr().err
+    assert main(["--out", str(tmp_path), "--final-crop", "64", "128"]) == 2
+    assert "go together" in capsys.readouterr().err
+    assert main(["--out", str(tmp_path), "--precision", "fp16", "--device", "cpu"]) == 1
+    assert "needs CUDA" in capsys.readouterr().err
+
+
+def test_step_benchmark_times_both_precisions(capsys):
+    from wave_stereo_ros.training.step_benchmark import main
+    assert main(["--crop", "32", "64", "--batch-size", "1", "--train-iters", "1",
+                 "--steps", "1", "--warmup", "0", "--threads", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "crop 32x64, batch 1, 1 GRU iterations" in out and "CPU: " in out
+    for precision in ("fp32", "bf16"):
+        line = next(text for text in out.splitlines() if text.strip().startswith(precision))
+        assert math.isfinite(float(line.split("last loss")[1]))
+    assert "fp32 / bf16 median step time" in out

@@ -1,0 +1,197 @@
+"""Smoke tests of the benchmark tools on tiny inputs with the real engine (bundled weights, CPU).
+
+Timings are never held to a speed target: the tests check that every number a tool promises
+is printed, finite and consistent with the others (a minimum no larger than its median, a
+part no larger than its whole, a ratio equal to its terms), and that files are written.
+"""
+
+import json
+import math
+import re
+
+import cv2
+import pytest
+from test_evaluate import write_shifted_pair_bag
+
+from wave_stereo_ros.inference import backend_benchmark, benchmark
+from wave_stereo_ros.offline import benchmark as offline_benchmark
+from wave_stereo_ros.pipeline.bagio import open_reader
+
+NUMBER = r"(-?\d+(?:\.\d+)?)"
+
+
+def numbers(text):
+    """Return every decimal number in ``text``, in order."""
+    return [float(value) for value in re.findall(NUMBER, text)]
+
+
+def line_starting(out, prefix):
+    """Return the one printed line that starts (after indentation) with ``prefix``."""
+    lines = [line for line in out.splitlines() if line.strip().startswith(prefix)]
+    assert len(lines) == 1, f"{prefix!r} in:\n{out}"
+    return lines[0]
+
+
+def test_engine_benchmark_reports_latency_memory_stages_and_throughput(capsys):
+    assert benchmark.main(["--height", "64", "--width", "96", "--iterations", "2",
+                           "--device", "cpu", "--repeats", "2", "--warmup", "1"]) is None
+    out = capsys.readouterr().out
+    assert out.startswith("WAVE-Stereo 64x96, 2 iterations, cpu fp32, ")
+    assert ", 2 runs, load average " in out
+    total_median, total_min = numbers(line_starting(out, "total"))
+    network_median, network_min = numbers(line_starting(out, "network  median"))
+    cpu_median, = numbers(line_starting(out, "CPU time"))
+    for value in (total_median, total_min, network_median, network_min, cpu_median):
+        assert math.isfinite(value) and value > 0
+    # Every run's network time is part of its total, so the order statistics follow.
+    assert network_min <= network_median <= total_median and total_min <= total_median
+    rss, = numbers(line_starting(out, "peak process RSS"))
+    assert rss > 0
+    stage_lines = out.split("stage breakdown")[1].splitlines()[1:1 + len(benchmark.STAGE_LABELS)]
+    for line, label in zip(stage_lines, benchmark.STAGE_LABELS.values()):
+        assert line.strip().startswith(label), (line, label)
+        ms = numbers(line[len("    ") + len(label):])[0]
+        assert math.isfinite(ms) and ms > 0, line  # every stage ran under its profiler label
+    gru = next(line for line in stage_lines if "GWCE + GRU" in line)
+    pgcp = next(line for line in stage_lines if line.strip().startswith("PGCP"))
+    assert gru.endswith(" per iteration, x2)") and pgcp.endswith(" per injection, x1)")
+    gru_ms, gru_each = numbers(gru.split("GRU")[1])[:2]
+    assert gru_each == pytest.approx(gru_ms / 2, abs=0.11)
+    throughput = next(line for line in out.splitlines() if " GMAC -> " in line)
+    gmac, achieved, pace, share = numbers(throughput)
+    assert all(math.isfinite(v) and v > 0 for v in (gmac, achieved, pace, share))
+    # GMAC/s is the MAC count over the median network time; the share is it over the matmul's.
+    assert achieved == pytest.approx(gmac / (network_median / 1e3), rel=0.08)
+    assert share == pytest.approx(100 * achieved / pace, abs=1.0, rel=0.05)
+
+
+def test_backend_benchmark_table_has_a_row_per_configuration(tmp_path, capsys):
+    # The `benchmark` console script; the torch backend only (onnxruntime's export costs
+    # several more seconds, and test_export covers that backend).
+    table_json = tmp_path / "table.json"
+    assert backend_benchmark.main([
+        "--configs", "torch:fp32", "--sizes", "64x96", "--iterations", "1", "--rounds", "1",
+        "--repeats", "2", "--threads", "1", "--device", "cpu", "--cache-dir",
+        str(tmp_path / "cache"), "--json", str(table_json), "--worker-timeout", "120"]) == 0
+    printed = capsys.readouterr()
+    assert "round 1/1 done" in printed.err
+    rows = [line for line in printed.out.splitlines() if line.startswith("| ")]
+    assert len(rows) == 2, printed.out  # the header and the one configuration
+    assert rows[0].startswith("| config | it | 64x96 median ms | min ms |")
+    cells = rows[1].strip("| ").split(" | ")
+    assert cells[:2] == ["torch:fp32", "1"], rows[1]
+    assert "1 threads; 1 rounds x 2 frames per configuration" in printed.out
+    stats = json.loads(table_json.read_text())
+    assert [(row["config"], row["iterations"]) for row in stats] == [("torch:fp32", 1)]
+    cell = stats[0]["sizes"]["64x96"]
+    assert cell["frames"] == 2  # rounds × repeats
+    assert math.isfinite(cell["median_ms"]) and 0 < cell["min_ms"] <= cell["median_ms"]
+    assert cells[2:4] == [f"{cell['median_ms']:.0f}", f"{cell['min_ms']:.0f}"]
+    # The reference row compared with itself: identical disparity.
+    assert cell["vs_torch_fp32"] == {"max": 0.0, "mean": 0.0, "within_0.1": 100.0,
+                                     "within_1": 100.0}
+    assert cells[4:] == ["0", "0", "100.00", "100.00"]
+
+
+def disparity_count(bag):
+    reader = open_reader(bag)
+    try:
+        return sum(c.msgcount for c in reader.connections if c.topic == "/stereo/disparity")
+    finally:
+        reader.close()
+
+
+def test_offline_benchmark_compares_replay_with_the_engine_alone(tmp_path, capsys):
+    input_bag = write_shifted_pair_bag(tmp_path / "in", 2)
+    scratch = tmp_path / "scratch"
+    assert offline_benchmark.main([str(input_bag), str(scratch), "--device", "cpu",
+                                   "--iterations", "1"]) == 0
+    out = capsys.readouterr().out
+    assert line_starting(out, "device").strip() == "device cpu (fp32), 2 pairs of 96x64"
+    engine_hz, = numbers(line_starting(out, "engine alone:"))
+    replay_hz, share = numbers(line_starting(out, "replay_bag:"))
+    assert engine_hz > 0 and replay_hz > 0
+    assert share == pytest.approx(100 * replay_hz / engine_hz, rel=0.01, abs=0.1)
+    engine_s, wall_s, overhead_ms, engine_share = numbers(line_starting(out, "within the"))
+    assert 0 <= engine_s <= wall_s and wall_s > 0 and overhead_ms >= 0
+    # The seconds are printed to 0.01 s, the share from the unrounded ones.
+    assert (100 * (engine_s - 0.005) / (wall_s + 0.005) <= engine_share
+            <= 100 * (engine_s + 0.005) / max(wall_s - 0.005, 1e-9))
+    assert "pairs: read 2, paired 2, processed 2, skipped 0" in out
+    # The warm-up and the timed replay each wrote every pair.
+    assert disparity_count(scratch) == disparity_count(f"{scratch}_timed") == 2
+
+
+@pytest.fixture
+def opencv_threads():
+    """Restore OpenCV's thread count, which benchmark_node sets to 1 as the node does."""
+    threads = cv2.getNumThreads()
+    yield
+    cv2.setNumThreads(threads)
+
+
+TABLE_HEADER = "frame  decode  inference  cloud  total  overhead  end-to-end  e2e-inference"
+
+
+def node_table(out):
+    """Read benchmark_node's per-frame table as {label: [7 values in ms]}."""
+    lines = out.splitlines()
+    start = lines.index(TABLE_HEADER) + 1
+    table = {}
+    for line in lines[start:]:
+        label = line[:7].strip()
+        if label not in ("warm-up", "median") and not label.isdigit():
+            break
+        table[label] = numbers(line[7:])
+    return table
+
+
+def check_node_row(row, stand_in_ms=None):
+    decode, inference, cloud, total, overhead, end_to_end, e2e_minus = row
+    assert len(row) == 7 and all(math.isfinite(value) for value in row)
+    assert decode >= 0 and cloud >= 0 and inference > 0 and end_to_end > 0
+    assert inference <= total
+    assert overhead == pytest.approx(total - inference, abs=0.11)
+    assert e2e_minus == pytest.approx(end_to_end - inference, abs=0.11)
+    if stand_in_ms is not None:
+        assert inference >= stand_in_ms  # the stand-in sleeps that long
+
+
+def test_benchmark_node_with_the_real_engine_prints_one_row_per_frame(capsys, opencv_threads):
+    from wave_stereo_ros.ros import benchmark_node
+
+    assert benchmark_node.main(["--width", "96", "--height", "64", "--frames", "1",
+                                "--device", "cpu", "--iterations", "1"]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("96x64, torch engine on cpu (fp32), 1 iterations, network scale 1,")
+    table = node_table(out)
+    assert list(table) == ["warm-up", "1", "median"]
+    for row in table.values():
+        check_node_row(row)
+    assert table["median"] == table["1"]  # one timed frame
+    overhead, percent = numbers(line_starting(out, "node overhead"))
+    assert overhead == table["median"][4]
+    assert percent == pytest.approx(100 * overhead / table["median"][1], abs=0.2)
+    assert "stream:" not in out
+
+
+def test_benchmark_node_stand_in_streams_and_reports_throughput(capsys, opencv_threads):
+    from wave_stereo_ros.ros import benchmark_node
+
+    assert benchmark_node.main(["--width", "96", "--height", "64", "--frames", "1",
+                                "--stand-in-ms", "5", "--all-outputs",
+                                "--stream-seconds", "1"]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("96x64, torch engine on stand-in (fp32), 8 iterations,")
+    table = node_table(out)
+    assert list(table) == ["warm-up", "1", "median"]
+    for row in table.values():
+        check_node_row(row, stand_in_ms=5.0)
+    stream = line_starting(out, "stream:")
+    sent, input_hz, seconds, node_hz, engine_hz, percent, dropped = numbers(stream)
+    assert seconds == 1 and sent >= 1 and dropped >= 0 and dropped == int(dropped)
+    # The engine rate comes from the median inference time, the input runs 1.25 times faster.
+    assert engine_hz == pytest.approx(1e3 / table["median"][1], rel=0.02)
+    assert input_hz == pytest.approx(1.25 * engine_hz, rel=0.02)
+    assert 0 < node_hz * seconds <= sent  # every answer is to a set sent in the stream
+    assert percent == pytest.approx(100 * node_hz / engine_hz, abs=1.0)
