@@ -295,3 +295,16 @@ def test_fast_serialisation_equals_rosbags_own(frame_id, height, width):
     for message in messages:
         assert serialize(message) == bytes(
             typestore.typestore().serialize_cdr(message, message.__msgtype__))
+
+
+def test_process_tuning_sets_the_allocator_and_opencv_threads():
+    import cv2
+
+    from wave_stereo_ros.pipeline import process_tuning
+    threads = cv2.getNumThreads()
+    try:
+        # This package's machines run glibc, where mallopt accepts both thresholds.
+        assert process_tuning.tune_for_frame_pipeline() is True
+        assert cv2.getNumThreads() == 1
+    finally:
+        cv2.setNumThreads(threads)

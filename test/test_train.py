@@ -212,3 +212,17 @@ def test_step_benchmark_times_both_precisions(capsys):
         line = next(text for text in out.splitlines() if text.strip().startswith(precision))
         assert math.isfinite(float(line.split("last loss")[1]))
     assert "fp32 / bf16 median step time" in out
+
+
+def test_select_checkpoint_prefers_the_trained_weights(tmp_path, capsys):
+    from wave_stereo_ros.inference import DEFAULT_WEIGHTS
+    from wave_stereo_ros.training import select_checkpoint
+    torch.manual_seed(0)
+    untrained = tmp_path / "untrained.pth"
+    save_checkpoint(untrained, WaveStereo(WaveStereoConfig()))
+    assert select_checkpoint.main([str(untrained), str(DEFAULT_WEIGHTS), "--scenes", "2",
+                                   "--crop", "64", "128"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    bad3 = [float(line.split("bad-3 ")[1].split(" %")[0]) for line in lines[:2]]
+    assert bad3[1] < bad3[0] - 20, lines  # trained weights clearly beat random ones
+    assert lines[2].endswith(str(DEFAULT_WEIGHTS))
