@@ -226,3 +226,21 @@ def test_select_checkpoint_prefers_the_trained_weights(tmp_path, capsys):
     bad3 = [float(line.split("bad-3 ")[1].split(" %")[0]) for line in lines[:2]]
     assert bad3[1] < bad3[0] - 20, lines  # trained weights clearly beat random ones
     assert lines[2].endswith(str(DEFAULT_WEIGHTS))
+
+
+def test_data_workers_start_after_opencv_has_run_threads_in_the_trainer(tmp_path):
+    """A worker forked from a process with OpenCV's pool running used to hang for good."""
+    script = (
+        "import sys, cv2, numpy as np\n"
+        "cv2.setNumThreads(2)\n"
+        "cv2.GaussianBlur(np.zeros((1500, 1500), np.float32), (31, 31), 5)  # starts the pool\n"
+        "from wave_stereo_ros.training.train import main\n"
+        "sys.exit(main(sys.argv[1:]))\n")
+    tiny = list(TINY)
+    tiny[tiny.index("--workers") + 1] = "1"
+    completed = subprocess.run(
+        [sys.executable, "-c", script, "--out", str(tmp_path), *tiny, "--steps", "3",
+         "--final-crop", "64", "160", "--final-crop-from", "2"],
+        cwd=REPO, capture_output=True, text=True, timeout=180)
+    assert completed.returncode == 0, completed.stderr[-2000:]
+    assert [r["step"] for r in read_rows(tmp_path / "train.csv")] == ["1", "2", "3"]

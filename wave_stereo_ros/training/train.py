@@ -26,6 +26,7 @@ from contextlib import nullcontext
 from pathlib import Path
 from typing import Dict, List, Optional, Tuple
 
+import cv2
 import numpy as np
 import torch
 import torch.distributed as dist
@@ -443,6 +444,10 @@ def train_step(network, model: WaveStereo, batch, optimiser, scheduler, scaler, 
 
 
 def _train(args, dist_info: Distributed, device: torch.device) -> Dict[str, float]:
+    # No OpenCV worker pool in this process: a DataLoader worker forked after validation had
+    # started one inherits the pool without its threads, and its first cv2.setNumThreads
+    # waits for them forever (seen at a crop switch).
+    cv2.setNumThreads(1)
     resume = resume_path(args)
     model, lineage, run_state = build_model(args, resume)
     if resume is not None:
