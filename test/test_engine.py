@@ -260,18 +260,18 @@ def test_guided_upsampling_keeps_a_depth_edge_on_the_image_edge():
 
 
 def test_confidence_ranks_pixels_by_error_on_the_bundled_sample():
-    """Confidence means something: its upper half is clearly more accurate than its lower half."""
+    """Confidence means something: its top quarter is clearly more accurate than its bottom."""
     from wave_stereo_ros.offline.sgbm_comparison import load_motorcycle
 
     sample = load_motorcycle()
-    result = StereoEngine(device="cpu", network_scale=0.5).infer(sample.left_rgb,
-                                                                 sample.right_rgb)
+    result = StereoEngine(device="cpu").infer(sample.left_rgb, sample.right_rgb)
     known = np.isfinite(sample.disparity) & np.isfinite(result.disparity)
     error = np.abs(result.disparity - sample.disparity)[known]
     confidence = result.confidence[known]
-    confident = confidence >= np.median(confidence)
-    bad3 = [100 * np.mean(error[half] > 3) for half in (confident, ~confident)]
-    epe = [error[half].mean() for half in (confident, ~confident)]
-    # Measured with the bundled weights: bad-3 34.4 % against 44.3 %, EPE 3.90 against 5.06 px.
+    low, high = np.quantile(confidence, [0.25, 0.75])
+    quarters = (confidence >= high, confidence < low)
+    bad3 = [100 * np.mean(error[quarter] > 3) for quarter in quarters]
+    epe = [error[quarter].mean() for quarter in quarters]
+    # Measured with the bundled weights: bad-3 11.7 % against 20.0 %, EPE 1.88 against 3.35 px.
     assert bad3[0] < bad3[1] - 5, bad3
-    assert epe[0] < epe[1] - 0.5, epe
+    assert epe[0] < epe[1] - 0.8, epe

@@ -83,8 +83,10 @@ def model_card(record: Dict, scores: Dict, train_rows, val_rows) -> str:
         "",
         "Trained by this package's own pipeline (`wave_stereo_ros.training.train`) from random "
         "initialisation, on the procedural synthetic dataset only (`training/synthetic.py`: "
-        "planar layers textured with scikit-image sample photographs; no download). The "
-        "Middlebury Motorcycle pair was never used for training or tuning.",
+        "layers textured with scikit-image sample photographs, and from phase 7 on also "
+        "slanted floors, thin bars, curved surfaces, periodic and untextured regions, near "
+        "objects and camera effects; no download). The Middlebury Motorcycle pair was never "
+        "used for training or tuning.",
         "",
         "## Training",
         "",
