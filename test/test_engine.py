@@ -272,6 +272,6 @@ def test_confidence_ranks_pixels_by_error_on_the_bundled_sample():
     quarters = (confidence >= high, confidence < low)
     bad3 = [100 * np.mean(error[quarter] > 3) for quarter in quarters]
     epe = [error[quarter].mean() for quarter in quarters]
-    # Measured with the bundled weights: bad-3 11.7 % against 20.0 %, EPE 1.88 against 3.35 px.
+    # Measured with the bundled weights: bad-3 13.6 % against 19.9 %, EPE 2.07 against 3.49 px.
     assert bad3[0] < bad3[1] - 5, bad3
     assert epe[0] < epe[1] - 0.8, epe
