@@ -160,7 +160,7 @@ def main(argv=None) -> int:
               f'{options.backend_device or node._engine.device} ({node._engine.precision}), '
               f'{options.iterations} iterations, network scale {options.network_scale:g}, '
               f'weights {options.weights or "bundled default (random if absent)"}')
-        _measure(client, options)
+        _measure(node, client, options)
     finally:
         for executor, thread in executors:
             executor.shutdown()
@@ -171,7 +171,7 @@ def main(argv=None) -> int:
     return 0
 
 
-def _measure(client, options) -> None:
+def _measure(node, client, options) -> None:
     """Publish the pairs as the camera, receive every output as the consumers, print."""
     publishers = [client.create_publisher(Image if 'image' in topic else CameraInfo, topic,
                                           RELIABLE)
@@ -246,11 +246,10 @@ def _measure(client, options) -> None:
         time.sleep(2 * median[3] / 1e3)
         with done:
             answered = len(arrivals) - answered_before
-            dropped = max(info.dropped_frames for info in infos.values())
         node_hz = answered / options.stream_seconds
         print(f'stream: {sent} sets at {1 / period:.1f} Hz for {options.stream_seconds:g} s; '
               f'the node answered {node_hz:.1f} Hz against the engine\'s {engine_hz:.1f} Hz '
-              f'({100 * node_hz / engine_hz:.0f} %); dropped {dropped}')
+              f'({100 * node_hz / engine_hz:.0f} %); dropped {node.dropped_frames}')
 
 
 if __name__ == '__main__':
