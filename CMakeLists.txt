@@ -57,7 +57,8 @@ foreach(_line IN LISTS _console_scripts)
     DESTINATION lib/${PROJECT_NAME})
 endforeach()
 
-install(DIRECTORY config/ DESTINATION share/${PROJECT_NAME}/config FILES_MATCHING PATTERN "*.yaml")
+install(DIRECTORY config/ DESTINATION share/${PROJECT_NAME}/config FILES_MATCHING PATTERN "*.yaml"
+  PATTERN "*.xml")
 install(DIRECTORY launch/ DESTINATION share/${PROJECT_NAME}/launch FILES_MATCHING PATTERN "*.py")
 
 if(BUILD_TESTING)

@@ -34,6 +34,7 @@ setup(
         (SHARE, ['package.xml']),
         share_files('msg', '*.msg'),
         share_files('config', '*.yaml'),
+        share_files('config', '*.xml'),
         share_files('launch', '*.py'),
     ],
     install_requires=[

@@ -9,7 +9,6 @@ import json
 import math
 import re
 
-import cv2
 import pytest
 from test_evaluate import write_shifted_pair_bag
 
@@ -122,14 +121,6 @@ def test_offline_benchmark_compares_replay_with_the_engine_alone(tmp_path, capsy
     assert disparity_count(scratch) == disparity_count(f"{scratch}_timed") == 2
 
 
-@pytest.fixture
-def opencv_threads():
-    """Restore OpenCV's thread count, which benchmark_node sets to 1 as the node does."""
-    threads = cv2.getNumThreads()
-    yield
-    cv2.setNumThreads(threads)
-
-
 TABLE_HEADER = "frame  decode  inference  cloud  total  overhead  end-to-end  e2e-inference"
 
 
@@ -157,7 +148,7 @@ def check_node_row(row, stand_in_ms=None):
         assert inference >= stand_in_ms  # the stand-in sleeps that long
 
 
-def test_benchmark_node_with_the_real_engine_prints_one_row_per_frame(capsys, opencv_threads):
+def test_benchmark_node_with_the_real_engine_prints_one_row_per_frame(capsys):
     from wave_stereo_ros.ros import benchmark_node
 
     assert benchmark_node.main(["--width", "96", "--height", "64", "--frames", "1",
@@ -175,7 +166,7 @@ def test_benchmark_node_with_the_real_engine_prints_one_row_per_frame(capsys, op
     assert "stream:" not in out
 
 
-def test_benchmark_node_stand_in_streams_and_reports_throughput(capsys, opencv_threads):
+def test_benchmark_node_stand_in_streams_and_reports_throughput(capsys):
     from wave_stereo_ros.ros import benchmark_node
 
     assert benchmark_node.main(["--width", "96", "--height", "64", "--frames", "1",

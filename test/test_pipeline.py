@@ -275,26 +275,46 @@ def test_the_type_store_is_built_on_first_use_not_at_import():
     assert 'FileNotFoundError: StereoInferenceInfo.msg not found' in result.stderr
 
 
-@pytest.mark.parametrize('frame_id', ['', 'l', 'left_optical_frame'])
+@pytest.mark.parametrize('frame_id', ['', 'l', 'left_optical_frame', 'f' * 5000])
 @pytest.mark.parametrize('height,width', [(1, 1), (3, 5), (4, 6), (7, 3)])
 def test_fast_serialisation_equals_rosbags_own(frame_id, height, width):
-    """The pixels spliced in after rosbags encodes the rest give rosbags' very bytes."""
+    """The pixels framed in place, or spliced in, give rosbags' very bytes."""
     from wave_stereo_ros.pipeline import typestore
     camera = stereo_camera()
     small = StereoCamera(**{**camera.__dict__, 'width': width, 'height': height})
     rng = np.random.default_rng(height * width)
     disparity = rng.uniform(1.0, 80.0, (height, width)).astype(np.float32)
     msg_header = outputs.header(3, 4, frame_id)
-    messages = [
+    depth = outputs.frame_depth(disparity, small)
+    built_in_place = [
         outputs.disparity_image(msg_header, disparity, small, outputs.DisparityRange(0.0, 64.0)),
-        outputs.point_cloud(msg_header, outputs.frame_depth(disparity, small), small,
+        outputs.depth_image(msg_header, depth, '32FC1'),
+        outputs.point_cloud(msg_header, depth, small,
                             rgb=rng.integers(0, 255, (height, width, 3), dtype=np.uint8)),
-        outputs.color_image(msg_header, disparity, outputs.DisparityRange(0.0, 64.0)),
-        image_message(msg_header, rng.integers(0, 255, (height, width), dtype=np.uint8),
-                      'mono8')]
-    for message in messages:
-        assert serialize(message) == bytes(
-            typestore.typestore().serialize_cdr(message, message.__msgtype__))
+        outputs.color_image(msg_header, disparity, outputs.DisparityRange(0.0, 64.0))]
+    copied = [image_message(msg_header, rng.integers(0, 255, (height, width), dtype=np.uint8),
+                            'mono8'),
+              outputs.depth_image(msg_header, depth, '16UC1')]
+    fits = len(frame_id) < typestore.HEAD_ROOM
+    for index, message in enumerate(built_in_place + copied):
+        expected = bytes(typestore.typestore().serialize_cdr(message, message.__msgtype__))
+        assert serialize(message) == expected
+        view = typestore.serialized_view(message)
+        assert bytes(view) == expected
+        pixels = (message.image if hasattr(message, 'image') else message).data
+        # Only pixels built in a payload_array, under a head that fits its room, are not copied.
+        assert np.shares_memory(np.frombuffer(view, np.uint8), pixels) == (
+            fits and index < len(built_in_place))
+
+
+def test_a_slice_of_a_payload_array_is_copied_not_framed():
+    from wave_stereo_ros.pipeline import typestore
+    pixels = typestore.payload_array((4, 6), np.float32)
+    pixels[:] = np.arange(24, dtype=np.float32).reshape(4, 6)
+    message = image_message(outputs.header(1, 2, 'f'), pixels[1:], '32FC1')
+    view = typestore.serialized_view(message)
+    assert bytes(view) == bytes(typestore.typestore().serialize_cdr(message, message.__msgtype__))
+    assert not np.shares_memory(np.frombuffer(view, np.uint8), pixels)
 
 
 def test_process_tuning_sets_the_allocator_and_opencv_threads():

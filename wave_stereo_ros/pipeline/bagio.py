@@ -136,7 +136,7 @@ class BagWriter:
     def write(self, topic: str, timestamp_ns: int, message) -> None:
         """Serialise a rosbags message and write it, registering its topic if new."""
         self.add_topic(topic, message.__msgtype__)
-        self.write_raw(topic, timestamp_ns, typestore.serialize(message))
+        self.write_raw(topic, timestamp_ns, typestore.serialized_view(message))
 
     def close(self) -> None:
         """Write the index and metadata.yaml; safe to call more than once."""

@@ -121,15 +121,15 @@ class StereoCamera:
         return self.cx_left - self.cx_right
 
     def depth_from_disparity(self, adjusted_disparity: np.ndarray, min_depth: float = 0.0,
-                             max_depth: float = float('inf')) -> np.ndarray:
-        """Depth z = fx·T/d' of every pixel, float32, in the baseline's unit.
+                             max_depth: float = float('inf'), out=None) -> np.ndarray:
+        """Depth z = fx·T/d' of every pixel, float32, in the baseline's unit (into `out`).
 
         A pixel with a non-positive or non-finite disparity, or a depth that is infinite or
         outside [min_depth, max_depth], is NaN.
         """
         with np.errstate(divide='ignore', invalid='ignore', over='ignore'):
             depth = np.divide(np.float32(self.fx * self.baseline), adjusted_disparity,
-                              dtype=np.float32)
+                              out=out, dtype=np.float32)
             valid = adjusted_disparity > 0  # NaN compares false
             if min_depth > 0:
                 valid &= depth >= min_depth

@@ -13,7 +13,7 @@ import numpy as np
 
 from .camera_model import StereoCamera
 from .image_codec import image_message
-from .typestore import INFERENCE_INFO, message_class
+from .typestore import INFERENCE_INFO, message_class, payload_array
 
 DELTA_D = 1.0 / 16.0
 """Disparity step reported in DisparityImage.delta_d.
@@ -43,9 +43,9 @@ class DisparityRange:
     maximum: float
 
 
-def adjusted_disparity(disparity: np.ndarray, camera: StereoCamera) -> np.ndarray:
+def adjusted_disparity(disparity: np.ndarray, camera: StereoCamera, out=None) -> np.ndarray:
     """Raw disparity to the published d' = d − (cx_left − cx_right)."""
-    return disparity - np.float32(camera.cx_offset)
+    return np.subtract(disparity, np.float32(camera.cx_offset), out=out, dtype=np.float32)
 
 
 def valid_window(valid: np.ndarray):
@@ -65,7 +65,8 @@ def disparity_image(msg_header, disparity: np.ndarray, camera: StereoCamera,
     Pixels outside the search range count as invalid too; invalid pixels are written as
     min_disparity − 1, below the valid range, as the message definition asks.
     """
-    image = adjusted_disparity(disparity.astype(np.float32, copy=False), camera)
+    image = adjusted_disparity(disparity, camera,
+                               out=payload_array(disparity.shape, np.float32))
     min_disparity = search_range.minimum - camera.cx_offset
     max_disparity = search_range.maximum - camera.cx_offset
     with np.errstate(invalid='ignore'):
@@ -95,7 +96,7 @@ def frame_depth(disparity: np.ndarray, camera: StereoCamera, *, min_depth: float
     NaN. The depth image and the point cloud share it, so a frame computes it once.
     """
     return camera.depth_from_disparity(adjusted_disparity(disparity, camera), min_depth,
-                                       max_depth)
+                                       max_depth, out=payload_array(disparity.shape, np.float32))
 
 
 def point_cloud(msg_header, depth: np.ndarray, camera: StereoCamera, *,
@@ -115,7 +116,8 @@ def point_cloud(msg_header, depth: np.ndarray, camera: StereoCamera, *,
                             cv2.COLOR_RGB2BGRA).view(np.uint32)[..., 0]
         np.bitwise_and(bgr0, np.uint32(0x00FFFFFF), out=bgr0)
         planes.append(bgr0.view(np.float32))
-    cloud = cv2.merge(planes)  # interleaves x, y, z(, rgb) in one pass
+    # Interleaves x, y, z(, rgb) in one pass, where serialize() frames it without a copy.
+    cloud = cv2.merge(planes, dst=payload_array((*z.shape, len(planes)), np.float32))
     rows, cols = cloud.shape[:2]
     point_step = 4 * cloud.shape[2]
     return message_class('sensor_msgs/msg/PointCloud2')(
@@ -147,7 +149,7 @@ def color_image(msg_header, disparity: np.ndarray, search_range: DisparityRange)
         valid = disparity >= low  # NaN compares false
         valid &= disparity <= high
     np.copyto(index, np.uint8(INVALID_COLOUR_INDEX), where=np.logical_not(valid, out=valid))
-    rgb = cv2.applyColorMap(index, _COLOUR_TABLE)
+    rgb = cv2.applyColorMap(index, _COLOUR_TABLE, dst=payload_array((*index.shape, 3), np.uint8))
     return image_message(msg_header, rgb, 'rgb8')
 
 

@@ -1,8 +1,10 @@
 """One synchronised stereo set (two images, two camera_infos) into engine inputs and back."""
 
+import threading
 import time
+from concurrent.futures import Executor
 from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, Optional
 
 import numpy as np
 
@@ -58,34 +60,56 @@ class OutputSettings:
 
 def emit_frame_outputs(emit: Callable[[str, object], None], msg_header, result, left_rgb,
                        left_info, camera, settings: OutputSettings, *, started: float,
-                       decode_ms: float, dropped_frames: int) -> None:
+                       decode_ms: float, dropped_frames: int,
+                       pool: Optional[Executor] = None) -> None:
     """Build one inferred frame's messages and hand each to ``emit(name, message)`` at once.
 
     Names are the node's relative topics: 'disparity', 'depth', 'depth/camera_info' (a copy
     of ``left_info``), 'points2', 'disparity/color', 'confidence' and 'inference_info'. The
-    disparity and depth go first, so their consumers need not wait for the point cloud;
+    disparity goes before the point cloud, so its consumers need not wait for it;
     inference_info goes last, because it reports the total time since ``started`` (a
     time.perf_counter() value).
+
+    With a ``pool`` (``emit`` must then be thread-safe), the depth image and the point cloud
+    are built and emitted on it while this thread does the disparity, colour and confidence
+    images. NumPy, OpenCV and the node's publishing release the interpreter lock, so the
+    two halves, about equal in cost, run on two cores.
     """
     disparity = thresholded_disparity(result, settings.confidence_threshold)
     search_range = outputs.DisparityRange(0.0, float(settings.max_disparity))
-    emit('disparity', outputs.disparity_image(msg_header, disparity, camera, search_range))
-    depth = (outputs.frame_depth(disparity, camera, min_depth=settings.min_depth,
-                                 max_depth=settings.max_depth)
-             if settings.depth or settings.point_cloud else None)
-    if settings.depth:
-        emit('depth', outputs.depth_image(msg_header, depth, settings.depth_encoding))
-        emit('depth/camera_info', outputs.camera_info_copy(msg_header, left_info))
-    cloud_started = time.perf_counter()
-    if settings.point_cloud:
-        emit('points2', outputs.point_cloud(
+
+    def emit_geometry() -> float:
+        """Emit depth and cloud; return the cloud's milliseconds."""
+        if not (settings.depth or settings.point_cloud):
+            return 0.0
+        depth = outputs.frame_depth(disparity, camera, min_depth=settings.min_depth,
+                                    max_depth=settings.max_depth)
+        if settings.depth:
+            emit('depth', outputs.depth_image(msg_header, depth, settings.depth_encoding))
+            emit('depth/camera_info', outputs.camera_info_copy(msg_header, left_info))
+        if not settings.point_cloud:
+            return 0.0
+        cloud_started = time.perf_counter()
+        cloud = outputs.point_cloud(
             msg_header, depth, camera, rgb=left_rgb if settings.point_cloud_color else None,
-            decimation=settings.decimation))
-    point_cloud_ms = (time.perf_counter() - cloud_started) * 1e3
+            decimation=settings.decimation)
+        disparity_emitted.wait()
+        emit('points2', cloud)
+        return (time.perf_counter() - cloud_started) * 1e3
+
+    disparity_emitted = threading.Event()
+    geometry = pool.submit(emit_geometry) if pool is not None else None
+    try:
+        emit('disparity', outputs.disparity_image(msg_header, disparity, camera, search_range))
+    finally:  # a failed disparity must not leave the cloud waiting
+        disparity_emitted.set()
+    point_cloud_ms = emit_geometry() if geometry is None else None
     if settings.color:
         emit('disparity/color', outputs.color_image(msg_header, disparity, search_range))
     if settings.confidence:
         emit('confidence', outputs.confidence_image(msg_header, result.confidence))
+    if geometry is not None:
+        point_cloud_ms = geometry.result()
     emit('inference_info', outputs.inference_info(
         msg_header, result, decode_ms=decode_ms, point_cloud_ms=point_cloud_ms,
         total_ms=(time.perf_counter() - started) * 1e3, dropped_frames=dropped_frames))

@@ -7,38 +7,19 @@ missing install must not make every module of pipeline/ fail to import.
 import dataclasses
 import functools
 import sys
-from pathlib import Path
+from typing import Optional, Union
 
 import numpy as np
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-PACKAGE = 'wave_stereo_ros'
+from ..share import PACKAGE, share_file
+
 INFERENCE_INFO = f'{PACKAGE}/msg/StereoInferenceInfo'
 
 
 def _message_definition(name: str) -> str:
-    """Return the text of msg/<name>.msg from the install or the source tree.
-
-    A colcon or pip install puts msg files under <prefix>/share/wave_stereo_ros/msg; a source
-    checkout keeps them in msg/ at the repository root.
-    """
-    candidates = []
-    try:
-        from ament_index_python.packages import get_package_share_directory
-
-        candidates.append(Path(get_package_share_directory(PACKAGE)) / 'msg')
-    except (ImportError, LookupError, OSError):
-        pass
-    candidates.append(Path(sys.prefix) / 'share' / PACKAGE / 'msg')
-    candidates.append(Path(__file__).resolve().parents[2] / 'msg')
-    for folder in candidates:
-        path = folder / f'{name}.msg'
-        if path.is_file():
-            return path.read_text()
-    searched = ', '.join(str(folder) for folder in candidates)
-    raise FileNotFoundError(
-        f'{name}.msg not found (searched {searched}); reinstall wave_stereo_ros '
-        '(colcon build or pip install) so its msg/ folder is installed')
+    """Return the text of msg/<name>.msg from the install or the source tree."""
+    return share_file(f'msg/{name}.msg').read_text()
 
 
 @functools.cache
@@ -70,13 +51,52 @@ def _with_data(message, holder_field, data):
     return dataclasses.replace(message, **{holder_field: holder})
 
 
+HEAD_ROOM = 4096
+"""Bytes free before a :func:`payload_array` for the CDR head: the header and its frame_id,
+an image's encoding, a cloud's fields (a few hundred bytes at most in practice)."""
+TAIL_ROOM = 64
+"""Bytes free after it: the padding and the fields after ``data`` (at most 40 bytes)."""
+
+
+def payload_array(shape, dtype) -> np.ndarray:
+    """Return an uninitialised array to build a message's pixels in, for :func:`serialize`.
+
+    It lies in a larger buffer with room before and after it, so serialising the message
+    writes the rest of the CDR around the pixels instead of copying them.
+    """
+    nbytes = int(np.prod(shape)) * np.dtype(dtype).itemsize
+    storage = np.empty(HEAD_ROOM + nbytes + TAIL_ROOM, np.uint8)
+    return storage[HEAD_ROOM:HEAD_ROOM + nbytes].view(dtype).reshape(shape)
+
+
+def _frame_in_place(payload: np.ndarray, head: bytes, tail) -> Optional[memoryview]:
+    """Write head and tail around a payload from payload_array(); None if it is not one."""
+    storage = payload.base
+    if not (isinstance(storage, np.ndarray) and storage.dtype == np.uint8
+            and storage.ndim == 1 and storage.size == HEAD_ROOM + payload.size + TAIL_ROOM
+            and payload.ctypes.data == storage.ctypes.data + HEAD_ROOM
+            and len(head) <= HEAD_ROOM and len(tail) <= TAIL_ROOM):
+        return None
+    start, end = HEAD_ROOM - len(head), HEAD_ROOM + payload.size
+    storage[start:HEAD_ROOM] = np.frombuffer(head, np.uint8)
+    storage[end:end + len(tail)] = np.frombuffer(tail, np.uint8)
+    return memoryview(storage[start:end + len(tail)])
+
+
 def serialize(message) -> bytes:
-    """CDR-encode a rosbags message, as DDS and rosbag2 carry it.
+    """CDR-encode a rosbags message, as DDS and rosbag2 carry it."""
+    return bytes(serialized_view(message))
+
+
+def serialized_view(message) -> Union[bytes, memoryview]:
+    """CDR-encode a rosbags message without copying pixels built in a payload_array().
 
     Images and clouds carry megabytes of pixels, which rosbags would copy into a zeroed
     buffer and bytes() would copy again. For them rosbags encodes the message around an
     empty ``data`` (and around a short one, which shows where the length field is and what
-    alignment follows), and the pixels are joined in with a single copy.
+    alignment follows). Pixels in a :func:`payload_array` get the rest written around them,
+    and the result is a memoryview of that buffer, valid until the pixels change: for a
+    publish or a bag write at once. Other pixels are joined in with a single copy.
     """
     msgtype = message.__msgtype__
     if msgtype not in PAYLOAD_HOLDERS:
@@ -90,8 +110,10 @@ def serialize(message) -> bytes:
     probed = _encode(_with_data(message, holder_field, np.zeros(probe_length, np.uint8)))
     length_at = int(np.flatnonzero(np.frombuffer(empty, np.uint8)
                                    != np.frombuffer(probed[:len(empty)], np.uint8))[0])
-    return b''.join((empty[:length_at], payload.size.to_bytes(4, sys.byteorder), payload,
-                     probed[length_at + 4 + probe_length:]))
+    head = bytes(empty[:length_at]) + payload.size.to_bytes(4, sys.byteorder)
+    tail = probed[length_at + 4 + probe_length:]
+    framed = _frame_in_place(payload, head, tail)
+    return framed if framed is not None else b''.join((head, payload, tail))
 
 
 def deserialize(raw, typename: str):

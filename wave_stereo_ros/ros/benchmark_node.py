@@ -2,21 +2,24 @@
 
 python -m wave_stereo_ros.ros.benchmark_node --width 1280 --height 720 --device cpu
 
-The node runs in-process with the real StereoEngine (the --weights file, else the bundled
-default weights, else seeded random ones: the timings do not depend on them); a client node
-in a context of its own plays the camera, publishing one synthetic rectified pair at a time
-over loopback DDS, and the consumers, subscribing raw to disparity, points2 and
-inference_info (and, with --all-outputs, depth, depth/camera_info, colour and confidence).
-Per frame it prints the node's own stage times from StereoInferenceInfo and the end-to-end
-time seen by the client; overhead = total − inference is what the node adds (decode, every
-output built, serialised and published).
+The node under test runs in a process of its own, started as stereo_node starts
+(spin_stereo_node: the same process tuning and Fast DDS profile), with the real StereoEngine
+(the --weights file, else the bundled default weights, else seeded random ones: the timings
+do not depend on them). This process plays the camera, publishing one synthetic rectified
+pair at a time over loopback DDS, and the consumers, subscribing raw to disparity, points2
+and inference_info (and, with --all-outputs, depth, depth/camera_info, colour and
+confidence), as rviz or nav2 would from their own processes. Per frame it prints the node's
+own stage times from StereoInferenceInfo and the end-to-end time seen by the consumer;
+overhead = total − inference is what the node adds (decode, every output built, serialised
+and published).
 
 ``--stand-in-ms MS`` replaces the network by a stand-in that takes a fixed MS per frame
 (sleeping, as a GPU engine leaves the CPU free) and answers the pair's true disparity, to
 measure the node itself. ``--stream-seconds S`` then also streams sets faster than the engine
 (``--stream-factor`` times its rate, 1.25 by default, as a 40 Hz camera before a 33 Hz engine)
-for S seconds and reports the node's output rate against the engine's own (1000/MS):
-with inference and outputs in separate threads, the node should keep up with the engine.
+for S seconds and reports the node's output rate against the engine's own (1000/MS), and
+the drops the node counted on /diagnostics: with inference and outputs in separate threads,
+the node should keep up with the engine.
 Numbers are printed, never asserted.
 """
 
@@ -24,12 +27,15 @@ import argparse
 import functools
 import os
 import random
+import signal
+import subprocess
 import sys
 import threading
 import time
 
 import numpy as np
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -39,15 +45,21 @@ from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 from stereo_msgs.msg import DisparityImage
 
 from wave_stereo_ros.msg import StereoInferenceInfo
-from wave_stereo_ros.pipeline.process_tuning import tune_for_frame_pipeline
+from wave_stereo_ros.pipeline.process_tuning import reuse_freed_memory
 from wave_stereo_ros.pipeline.sync import stamp_nanoseconds
 from wave_stereo_ros.pipeline.typestore import deserialize
 from wave_stereo_ros.settings import ENGINE, add_arguments, chosen
 
-from .stereo_node import StereoNode, build_engine
+from .dds_profile import use_large_data_profile
+from .stereo_node import DIAGNOSTICS_PERIOD_S, build_engine, spin_stereo_node
 
 RELIABLE = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE)
 NAMESPACE = '/benchmark'
+MODULE = 'wave_stereo_ros.ros.benchmark_node'
+NODE_START_TIMEOUT_S = 300.0
+"""Loading torch and the weights, on a slow machine, can take a minute."""
+FRAME_TIMEOUT_S = 600.0
+NODE_EXIT_TIMEOUT_S = 20.0
 
 
 class StandInEngine:
@@ -123,27 +135,12 @@ def _parse_arguments(argv):
                         help='also stream faster than the engine and report throughput')
     parser.add_argument('--stream-factor', type=float, default=1.25,
                         help='input rate of the stream as a multiple of the engine rate')
+    parser.add_argument('--serve-node', action='store_true', help=argparse.SUPPRESS)
     return parser.parse_args(argv)
 
 
-def _spin_in_thread(context, *nodes):
-    executor = SingleThreadedExecutor(context=context)
-    for node in nodes:
-        executor.add_node(node)
-    thread = threading.Thread(target=executor.spin, daemon=True)
-    thread.start()
-    return executor, thread
-
-
-def main(argv=None) -> int:
-    """Run the benchmark and print per-frame and median timings in milliseconds."""
-    options = _parse_arguments(argv)
-    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    os.environ.setdefault('ROS_DOMAIN_ID', str(random.randint(1, 100)))
-    tune_for_frame_pipeline()  # as stereo_node's main() does
-    node_context, client_context = rclpy.Context(), rclpy.Context()
-    rclpy.init(context=node_context)
-    rclpy.init(context=client_context)
+def _serve(options) -> None:
+    """Run the node under test, as ``stereo_node`` runs, with the benchmark's engine."""
     overrides = [Parameter(name, value=value) for name, value in chosen(options, ENGINE).items()]
     overrides += [Parameter('weights', value=options.weights),
                   Parameter('reliable_qos', value=True)]
@@ -151,27 +148,49 @@ def main(argv=None) -> int:
         factory = functools.partial(StandInEngine, options.stand_in_ms)
     else:
         factory = functools.partial(build_engine, allow_random_weights=not options.weights)
-    node = StereoNode(factory, context=node_context, namespace=NAMESPACE,
-                      parameter_overrides=overrides)
-    client = Node('benchmark_client', context=client_context, namespace=NAMESPACE)
-    executors = [_spin_in_thread(node_context, node), _spin_in_thread(client_context, client)]
+    spin_stereo_node(factory, args=[], namespace=NAMESPACE, parameter_overrides=overrides)
+
+
+def main(argv=None) -> int:
+    """Run the benchmark and print per-frame and median timings in milliseconds."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    options = _parse_arguments(argv)
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    os.environ.setdefault('ROS_DOMAIN_ID', str(random.randint(1, 100)))
+    if options.serve_node:
+        _serve(options)
+        return 0
+    # The camera's images are megabytes too: the whole stack uses the profile, as
+    # docs/node.md advises (the node under test inherits it).
+    use_large_data_profile()
+    node_process = subprocess.Popen([sys.executable, '-m', MODULE, '--serve-node', *argv])
+    # The camera and the consumers copy as many megabytes per frame as the node, on the same
+    # cores: they keep their freed buffers too, so that page faults do not load the machine.
+    reuse_freed_memory()
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    client = Node('benchmark_client', context=context, namespace=NAMESPACE)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(client)
+    spinner = threading.Thread(target=executor.spin, daemon=True)
+    spinner.start()
     try:
-        print(f'{options.width}x{options.height}, {options.backend} engine on '
-              f'{options.backend_device or node._engine.device} ({node._engine.precision}), '
-              f'{options.iterations} iterations, network scale {options.network_scale:g}, '
-              f'weights {options.weights or "bundled default (random if absent)"}')
-        _measure(node, client, options)
+        _measure(client, options, node_process)
     finally:
-        for executor, thread in executors:
-            executor.shutdown()
-            thread.join()  # before the nodes it spins are destroyed
-        node.destroy_node()
-        for context in (node_context, client_context):
-            rclpy.try_shutdown(context=context)
+        node_process.send_signal(signal.SIGINT)
+        try:
+            node_process.wait(NODE_EXIT_TIMEOUT_S)
+        except subprocess.TimeoutExpired:
+            node_process.kill()
+            node_process.wait()
+        executor.shutdown()
+        spinner.join()  # before the node it spins is destroyed
+        client.destroy_node()
+        rclpy.try_shutdown(context=context)
     return 0
 
 
-def _measure(node, client, options) -> None:
+def _measure(client, options, node_process) -> None:
     """Publish the pairs as the camera, receive every output as the consumers, print."""
     publishers = [client.create_publisher(Image if 'image' in topic else CameraInfo, topic,
                                           RELIABLE)
@@ -179,6 +198,7 @@ def _measure(node, client, options) -> None:
                                 'right/camera_info')]
     arrivals = {}
     infos = {}
+    node_counters = {}
     done = threading.Condition()
 
     def on_disparity(raw):
@@ -192,36 +212,55 @@ def _measure(node, client, options) -> None:
             infos[stamp_nanoseconds(msg)] = msg
             done.notify_all()
 
-    # Raw subscriptions: decoding megabytes into Python objects is the consumers' cost, and
-    # here it would load the node's own process.
+    def on_diagnostics(msg):
+        for status in msg.status:
+            if status.name.startswith(f'{NAMESPACE}/stereo_node:'):
+                with done:
+                    node_counters.update((value.key, value.value) for value in status.values)
+                    node_counters['updates'] = node_counters.get('updates', 0) + 1
+
+    # Raw subscriptions: the consumers only count what arrives, they do not decode it.
     subscriptions = [
         client.create_subscription(DisparityImage, 'disparity', on_disparity, RELIABLE,
                                    raw=True),
         client.create_subscription(PointCloud2, 'points2', lambda raw: None, RELIABLE,
                                    raw=True),
         client.create_subscription(StereoInferenceInfo, 'stereo_node/inference_info', on_info,
-                                   RELIABLE)]
+                                   RELIABLE),
+        client.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, RELIABLE)]
     if options.all_outputs:
         subscriptions += [client.create_subscription(Image, topic, lambda raw: None, RELIABLE,
                                                      raw=True)
                           for topic in ('depth', 'disparity/color', 'confidence')]
         subscriptions.append(client.create_subscription(
             CameraInfo, 'depth/camera_info', lambda raw: None, RELIABLE, raw=True))
+    deadline = time.monotonic() + NODE_START_TIMEOUT_S
     while not (all(p.get_subscription_count() for p in publishers)
                and all(client.count_publishers(s.topic_name) for s in subscriptions)):
+        if node_process.poll() is not None:
+            raise SystemExit(f'the node under test exited ({node_process.returncode}) before '
+                             'it was ready; its log is above')
+        if time.monotonic() > deadline:
+            raise SystemExit(f'the node under test was not ready in {NODE_START_TIMEOUT_S} s')
         time.sleep(0.05)
     messages = _inputs(options.width, options.height)
 
-    print('frame  decode  inference  cloud  total  overhead  end-to-end  e2e-inference')
     rows = []
     for frame in range(options.frames + 1):
         stamp_ns = time.time_ns()
         sent = time.perf_counter()
         _publish_set(publishers, messages, stamp_ns)
         with done:
-            if not done.wait_for(lambda: stamp_ns in infos and stamp_ns in arrivals, 600.0):
+            if not done.wait_for(lambda: stamp_ns in infos and stamp_ns in arrivals,
+                                 FRAME_TIMEOUT_S):
                 raise SystemExit(f'frame {frame} never came back')
         info = infos[stamp_ns]
+        if frame == 0:
+            print(f'{options.width}x{options.height}, {options.backend} engine on '
+                  f'{info.device} ({info.precision}), {options.iterations} iterations, '
+                  f'network scale {options.network_scale:g}, '
+                  f'weights {options.weights or "bundled default (random if absent)"}')
+            print('frame  decode  inference  cloud  total  overhead  end-to-end  e2e-inference')
         end_to_end = (arrivals[stamp_ns] - sent) * 1e3
         row = (info.decode_ms, info.inference_ms, info.point_cloud_ms, info.total_ms,
                info.total_ms - info.inference_ms, end_to_end, end_to_end - info.inference_ms)
@@ -234,22 +273,42 @@ def _measure(node, client, options) -> None:
     print(f'node overhead (total - inference): {median[4]:.1f} ms = '
           f'{100 * median[4] / median[1]:.1f} % of inference')
     if options.stream_seconds > 0:
-        engine_hz = 1e3 / median[1]
-        period = 1.0 / (options.stream_factor * engine_hz)
-        sent, started = 0, time.perf_counter()
+        _stream(publishers, messages, options, median, arrivals, node_counters, done)
+
+
+def _fresh_drop_count(node_counters, done) -> int:
+    """Return the node's dropped_frames from a /diagnostics message sent after this call."""
+    with done:
+        seen = node_counters.get('updates', 0)
+    deadline = time.monotonic() + 3 * DIAGNOSTICS_PERIOD_S + 1.0
+    while time.monotonic() < deadline:
         with done:
-            answered_before = len(arrivals)
-        while time.perf_counter() - started < options.stream_seconds:
-            _publish_set(publishers, messages, time.time_ns())
-            sent += 1
-            time.sleep(max(0.0, started + sent * period - time.perf_counter()))
-        time.sleep(2 * median[3] / 1e3)
-        with done:
-            answered = len(arrivals) - answered_before
-        node_hz = answered / options.stream_seconds
-        print(f'stream: {sent} sets at {1 / period:.1f} Hz for {options.stream_seconds:g} s; '
-              f'the node answered {node_hz:.1f} Hz against the engine\'s {engine_hz:.1f} Hz '
-              f'({100 * node_hz / engine_hz:.0f} %); dropped {node.dropped_frames}')
+            if node_counters.get('updates', 0) >= seen + 2:  # the first may have been under way
+                return int(node_counters['dropped_frames'])
+        time.sleep(0.05)
+    raise SystemExit('the node under test published no /diagnostics')
+
+
+def _stream(publishers, messages, options, median, arrivals, node_counters, done) -> None:
+    """Send sets faster than the engine for a while; print the node's rate and its drops."""
+    engine_hz = 1e3 / median[1]
+    period = 1.0 / (options.stream_factor * engine_hz)
+    dropped_before = _fresh_drop_count(node_counters, done)
+    sent, started = 0, time.perf_counter()
+    with done:
+        answered_before = len(arrivals)
+    while time.perf_counter() - started < options.stream_seconds:
+        _publish_set(publishers, messages, time.time_ns())
+        sent += 1
+        time.sleep(max(0.0, started + sent * period - time.perf_counter()))
+    time.sleep(2 * median[3] / 1e3)
+    with done:
+        answered = len(arrivals) - answered_before
+    dropped = _fresh_drop_count(node_counters, done) - dropped_before
+    node_hz = answered / options.stream_seconds
+    print(f'stream: {sent} sets at {1 / period:.1f} Hz for {options.stream_seconds:g} s; '
+          f'the node answered {node_hz:.1f} Hz against the engine\'s {engine_hz:.1f} Hz '
+          f'({100 * node_hz / engine_hz:.0f} %); dropped {dropped}')
 
 
 if __name__ == '__main__':

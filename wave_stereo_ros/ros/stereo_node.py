@@ -25,6 +25,7 @@ import signal
 import sys
 import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 from typing import Any, Callable, Dict, Optional
 
 import rclpy
@@ -47,9 +48,10 @@ from wave_stereo_ros.pipeline.stereo_set import (
     decode_stereo_set,
     emit_frame_outputs,
 )
-from wave_stereo_ros.pipeline.typestore import serialize
+from wave_stereo_ros.pipeline.typestore import serialized_view
 
 from .callback_guard import CallbackGuard
+from .dds_profile import PROFILE_VARIABLE, use_large_data_profile
 from .frame_stats import FrameStats
 from .latest_slot import LatestSlot
 from .parameters import (
@@ -60,6 +62,7 @@ from .parameters import (
     cross_check,
     engine_arguments,
 )
+from .serialized_publish import serialized_publisher
 from .stereo_inputs import INPUTS, StereoInputs
 
 ERROR_LOG_PERIOD_S = 5.0
@@ -105,6 +108,8 @@ class StereoNode(Node):
         self._builder: Optional[threading.Thread] = None
         self.engine_state = 'ready'
         self._slot = LatestSlot()
+        self._geometry_pool = ThreadPoolExecutor(max_workers=1,
+                                                 thread_name_prefix='stereo_geometry')
         self._inferred: 'queue.Queue[Optional[tuple]]' = queue.Queue(maxsize=1)
         self._stats = FrameStats()
         self._guard = CallbackGuard(self.get_logger())
@@ -122,12 +127,12 @@ class StereoNode(Node):
         self._info_pub = self.create_publisher(StereoInferenceInfo, '~/inference_info',
                                                reliable)
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', reliable)
-        self._output_pubs = {'disparity': self._disparity_pub, 'depth': self._depth_pub,
-                             'depth/camera_info': self._depth_info_pub,
-                             'points2': self._cloud_pub,
-                             'disparity/color': self._color_pub,
-                             'confidence': self._confidence_pub,
-                             'inference_info': self._info_pub}
+        self._publish_serialized = {
+            name: serialized_publisher(publisher) for name, publisher in (
+                ('disparity', self._disparity_pub), ('depth', self._depth_pub),
+                ('depth/camera_info', self._depth_info_pub), ('points2', self._cloud_pub),
+                ('disparity/color', self._color_pub), ('confidence', self._confidence_pub),
+                ('inference_info', self._info_pub))}
 
         self._inputs = self._subscribe(settings)
         self.add_on_set_parameters_callback(self._guard.wrap(
@@ -159,6 +164,7 @@ class StereoNode(Node):
         self._slot.close()
         for worker in self._workers:
             worker.join(WORKER_JOIN_TIMEOUT_S)
+        self._geometry_pool.shutdown()
         super().destroy_node()
 
     # Inputs -----------------------------------------------------------------------------
@@ -317,9 +323,10 @@ class StereoNode(Node):
             color=self._color_pub.get_subscription_count() > 0,
             confidence=self._confidence_pub.get_subscription_count() > 0)
         emit_frame_outputs(
-            lambda name, message: self._output_pubs[name].publish(serialize(message)),
+            lambda name, message: self._publish_serialized[name](serialized_view(message)),
             outputs.copy_header(header), result, left, left_info, camera, output_settings,
-            started=started, decode_ms=decode_ms, dropped_frames=self._slot.dropped)
+            started=started, decode_ms=decode_ms, dropped_frames=self._slot.dropped,
+            pool=self._geometry_pool)
         self._stats.record_frame((time.monotonic() - arrived) * 1e3)
 
     def _skip(self, kind: str, reason: str) -> None:
@@ -398,30 +405,46 @@ def _parse_command_line(args) -> None:
     parser.parse_args(remove_ros_args(args)[1:])
 
 
-def main(args=None):
-    """Run the node; a start-up failure ends with one clear message and exit status 1."""
-    _parse_command_line(sys.argv if args is None else args)
+def spin_stereo_node(engine_factory: Callable[..., Any] = build_engine, args=None,
+                     **node_options) -> None:
+    """Run a StereoNode until shutdown; a start-up failure ends with one clear message.
+
+    The node's own entry point and benchmark_node's node under test both run through here,
+    so what is measured is what runs.
+    """
     tune_for_frame_pipeline()
+    profile = use_large_data_profile()
     rclpy.init(args=args)
     try:
-        node = StereoNode()
+        node = StereoNode(engine_factory, **node_options)
     except Exception as error:  # start-up problems are user errors: no traceback
         rclpy.logging.get_logger('stereo_node').fatal(
             f'cannot start: {type(error).__name__}: {error}')
         rclpy.try_shutdown()
         raise SystemExit(1)
+    if profile is not None:
+        node.get_logger().info(f'Fast DDS profile: {profile} ({PROFILE_VARIABLE})')
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     try:
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RuntimeError:  # rclpy's RCLError when SIGINT shuts the context mid-wait
+        if node.context.ok():
+            raise
     finally:
         # ros2 launch forwards a second SIGINT after the terminal's: it must not cut the
         # clean-up short with a KeyboardInterrupt traceback.
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         node.destroy_node()
         rclpy.try_shutdown()
+
+
+def main(args=None):
+    """Run the node; a start-up failure ends with one clear message and exit status 1."""
+    _parse_command_line(sys.argv if args is None else args)
+    spin_stereo_node(args=args)
 
 
 if __name__ == '__main__':
