@@ -328,3 +328,18 @@ def test_process_tuning_sets_the_allocator_and_opencv_threads():
         assert cv2.getNumThreads() == 1
     finally:
         cv2.setNumThreads(threads)
+
+
+def test_range_masks_and_fills_match_numpys_semantics():
+    from wave_stereo_ros.pipeline.masks import fill_invalid, in_range
+    values = np.array([[np.nan, -1.0, 0.0, 2.5], [3.0, np.inf, 1.0, -np.inf]], np.float32)
+    valid = in_range(values, 0.0, 3.0)
+    with np.errstate(invalid='ignore'):
+        expected = (values >= 0.0) & (values <= 3.0)  # NaN compares false
+    assert valid.dtype == np.uint8 and np.array_equal(valid == 255, expected)
+    for value in (np.nan, -1.0, -2.0):  # each value its own constant, NaN included
+        filled = fill_invalid(values.copy(), valid, value)
+        np.testing.assert_array_equal(filled, np.where(expected, values, np.float32(value)))
+    index = np.array([[3, 7], [9, 254]], np.uint8)
+    assert fill_invalid(index, np.array([[255, 0], [0, 255]], np.uint8), 255).tolist() == [
+        [3, 255], [255, 254]]

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import CALIBRATION, IMAGE_SIZE, InputError
+from .masks import fill_invalid, in_range
 
 _RELATIVE_TOLERANCE = 1e-3
 _MATRIX_FIELDS = {'k': 9, 'r': 9, 'p': 12}
@@ -130,13 +131,12 @@ class StereoCamera:
         with np.errstate(divide='ignore', invalid='ignore', over='ignore'):
             depth = np.divide(np.float32(self.fx * self.baseline), adjusted_disparity,
                               out=out, dtype=np.float32)
-            valid = adjusted_disparity > 0  # NaN compares false
-            if min_depth > 0:
-                valid &= depth >= min_depth
-            # The largest float32 bound also drops the infinite depth of a tiny disparity.
-            valid &= depth <= min(max_depth, float(np.finfo(np.float32).max))
-        np.copyto(depth, np.float32(np.nan), where=np.logical_not(valid, out=valid))
-        return depth
+        # fx·T > 0, so a positive disparity is a positive depth: the smallest positive float32
+        # bound drops d' <= 0, and the largest the infinite depth of a tiny disparity.
+        finite = np.finfo(np.float32)
+        valid = in_range(depth, max(min_depth, float(finite.tiny)),
+                         min(max_depth, float(finite.max)))
+        return fill_invalid(depth, valid, np.nan)
 
     def points_from_depth(self, depth: np.ndarray, stride: int = 1):
         """Return x, y as (h, w) float32 arrays for `depth`, the depth of every stride-th pixel.

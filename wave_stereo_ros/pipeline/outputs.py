@@ -13,6 +13,7 @@ import numpy as np
 
 from .camera_model import StereoCamera
 from .image_codec import image_message
+from .masks import fill_invalid, in_range
 from .typestore import INFERENCE_INFO, message_class, payload_array
 
 DELTA_D = 1.0 / 16.0
@@ -49,13 +50,13 @@ def adjusted_disparity(disparity: np.ndarray, camera: StereoCamera, out=None) ->
 
 
 def valid_window(valid: np.ndarray):
-    """Bounding box of the valid pixels as a RegionOfInterest (all zero when none is valid)."""
-    roi = message_class('sensor_msgs/msg/RegionOfInterest')
-    rows, cols = np.flatnonzero(valid.any(axis=1)), np.flatnonzero(valid.any(axis=0))
-    if rows.size == 0:
-        return roi(x_offset=0, y_offset=0, height=0, width=0, do_rectify=False)
-    return roi(x_offset=int(cols[0]), y_offset=int(rows[0]), height=int(rows[-1] - rows[0] + 1),
-               width=int(cols[-1] - cols[0] + 1), do_rectify=False)
+    """Bounding box of a uint8 validity mask's non-zero pixels as a RegionOfInterest.
+
+    All zero when no pixel is valid.
+    """
+    x, y, width, height = cv2.boundingRect(valid)
+    return message_class('sensor_msgs/msg/RegionOfInterest')(
+        x_offset=x, y_offset=y, height=height, width=width, do_rectify=False)
 
 
 def disparity_image(msg_header, disparity: np.ndarray, camera: StereoCamera,
@@ -69,11 +70,9 @@ def disparity_image(msg_header, disparity: np.ndarray, camera: StereoCamera,
                                out=payload_array(disparity.shape, np.float32))
     min_disparity = search_range.minimum - camera.cx_offset
     max_disparity = search_range.maximum - camera.cx_offset
-    with np.errstate(invalid='ignore'):
-        valid = image >= min_disparity  # NaN compares false
-        valid &= image <= max_disparity
+    valid = in_range(image, min_disparity, max_disparity)
     window = valid_window(valid)
-    np.copyto(image, np.float32(min_disparity - 1.0), where=np.logical_not(valid, out=valid))
+    fill_invalid(image, valid, np.float32(min_disparity - 1.0))
     return message_class('stereo_msgs/msg/DisparityImage')(
         header=msg_header, image=image_message(msg_header, image, '32FC1'),
         f=camera.fx, t=camera.baseline, valid_window=window,
@@ -145,10 +144,8 @@ def color_image(msg_header, disparity: np.ndarray, search_range: DisparityRange)
     scale = (INVALID_COLOUR_INDEX - 1) / max(high - low, 1e-6)
     # Rounds and saturates to uint8; valid values are >= low, so the absolute value is moot.
     index = cv2.convertScaleAbs(disparity, alpha=scale, beta=-low * scale)
-    with np.errstate(invalid='ignore'):
-        valid = disparity >= low  # NaN compares false
-        valid &= disparity <= high
-    np.copyto(index, np.uint8(INVALID_COLOUR_INDEX), where=np.logical_not(valid, out=valid))
+    # Invalid pixels: OR with 255 is INVALID_COLOUR_INDEX.
+    cv2.bitwise_or(index, cv2.bitwise_not(in_range(disparity, low, high)), dst=index)
     rgb = cv2.applyColorMap(index, _COLOUR_TABLE, dst=payload_array((*index.shape, 3), np.uint8))
     return image_message(msg_header, rgb, 'rgb8')
 

@@ -75,17 +75,23 @@ class StandInEngine:
         self.iterations = settings.get('iterations', self.iterations)
 
     def infer(self, left, right, color_order='rgb'):
-        """Wait the fixed time, then answer the constant shift of the benchmark pair."""
+        """Answer the constant shift of the benchmark pair, taking the fixed time in all.
+
+        Building the answer is part of that time, as a GPU engine's copy back to the host is
+        part of its own.
+        """
         from wave_stereo_ros.inference.result import StereoResult
 
-        time.sleep(self.seconds)
+        started = time.perf_counter()
         height, width = left.shape[:2]
         disparity = np.full((height, width), float(SHIFT_PX), np.float32)
+        confidence = np.ones((height, width), np.float32)
+        time.sleep(max(0.0, self.seconds - (time.perf_counter() - started)))
         return StereoResult(
-            disparity=disparity, confidence=np.ones((height, width), np.float32),
-            network_size=(height, width), scale=1.0, iterations=self.iterations,
-            pgcp_injections=0, device=self.device, precision=self.precision,
-            timings_ms={'total': self.seconds * 1e3})
+            disparity=disparity, confidence=confidence, network_size=(height, width),
+            scale=1.0, iterations=self.iterations, pgcp_injections=0, device=self.device,
+            precision=self.precision,
+            timings_ms={'total': (time.perf_counter() - started) * 1e3})
 
 
 SHIFT_PX = 32
