@@ -60,7 +60,10 @@ def test_engine_benchmark_reports_latency_memory_stages_and_throughput(capsys):
     gmac, achieved, pace, share = numbers(throughput)
     assert all(math.isfinite(v) and v > 0 for v in (gmac, achieved, pace, share))
     # GMAC/s is the MAC count over the median network time; the share is it over the matmul's.
-    assert achieved == pytest.approx(gmac / (network_median / 1e3), rel=0.08)
+    # Both are printed to 0.1, which at this tiny size is up to a quarter of their value.
+    seconds = network_median / 1e3
+    lowest, highest = (gmac - 0.05) / seconds / 1.02 - 0.05, (gmac + 0.05) / seconds * 1.02 + 0.05
+    assert lowest <= achieved <= highest
     assert share == pytest.approx(100 * achieved / pace, abs=1.0, rel=0.05)
 
 

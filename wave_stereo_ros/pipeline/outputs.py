@@ -115,7 +115,7 @@ def point_cloud(msg_header, depth: np.ndarray, camera: StereoCamera, *,
                             cv2.COLOR_RGB2BGRA).view(np.uint32)[..., 0]
         np.bitwise_and(bgr0, np.uint32(0x00FFFFFF), out=bgr0)
         planes.append(bgr0.view(np.float32))
-    # Interleaves x, y, z(, rgb) in one pass, where serialize() frames it without a copy.
+    # Interleaves x, y, z(, rgb) in one pass, where serialized_view() frames it in place.
     cloud = cv2.merge(planes, dst=payload_array((*z.shape, len(planes)), np.float32))
     rows, cols = cloud.shape[:2]
     point_step = 4 * cloud.shape[2]

@@ -2,10 +2,12 @@
 
 Threading: subscription callbacks only put the newest complete set into a one-item slot.
 An inference thread decodes it and runs the engine; an output thread builds and publishes
-the messages of the previous frame meanwhile, through a one-frame hand-over that makes the
-inference wait rather than pile results up. A set still waiting in the slot when a newer one
-arrives is dropped and counted, so latency stays bounded at any input rate. Messages are
-built by wave_stereo_ros.pipeline (shared with the offline tools) and published as CDR bytes.
+the messages of the previous frame meanwhile (the depth image and the cloud on a helper
+thread beside it), through a one-frame hand-over that makes the inference wait rather than
+pile results up. A set still waiting in the slot when a newer one arrives is dropped and
+counted, so latency stays bounded at any input rate. Messages are built by
+wave_stereo_ros.pipeline (shared with the offline tools) and published as CDR through rcl
+(serialized_publish), without rclpy's copy and with the interpreter lock released.
 
 Parameters never wait for a frame: run-time engine settings are handed to
 ``engine.configure``, which takes effect from the next frame; changing what the engine is
