@@ -5,6 +5,7 @@ two threads.
 """
 
 import ctypes
+import os
 import sys
 import threading
 from concurrent.futures import ThreadPoolExecutor
@@ -116,7 +117,7 @@ def test_the_large_data_profile_is_used_unless_the_user_chose_one(monkeypatch):
     monkeypatch.delenv(dds_profile.PROFILE_VARIABLE)
     monkeypatch.setenv('RMW_IMPLEMENTATION', 'rmw_cyclonedds_cpp')
     assert dds_profile.use_large_data_profile() is None
-    assert dds_profile.PROFILE_VARIABLE not in __import__('os').environ
+    assert dds_profile.PROFILE_VARIABLE not in os.environ
 
 
 CLOUD_PUBLISHER = """

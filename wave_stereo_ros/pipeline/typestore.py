@@ -59,7 +59,7 @@ TAIL_ROOM = 64
 
 
 def payload_array(shape, dtype) -> np.ndarray:
-    """Return an uninitialised array to build a message's pixels in, for :func:`serialize`.
+    """Return an uninitialised array to build a message's pixels in, for serialized_view().
 
     It lies in a larger buffer with room before and after it, so serialising the message
     writes the rest of the CDR around the pixels instead of copying them.

@@ -224,6 +224,7 @@ def _measure(client, options, node_process) -> None:
                 with done:
                     node_counters.update((value.key, value.value) for value in status.values)
                     node_counters['updates'] = node_counters.get('updates', 0) + 1
+                    done.notify_all()
 
     # Raw subscriptions: the consumers only count what arrives, they do not decode it.
     subscriptions = [
@@ -286,13 +287,11 @@ def _fresh_drop_count(node_counters, done) -> int:
     """Return the node's dropped_frames from a /diagnostics message sent after this call."""
     with done:
         seen = node_counters.get('updates', 0)
-    deadline = time.monotonic() + 3 * DIAGNOSTICS_PERIOD_S + 1.0
-    while time.monotonic() < deadline:
-        with done:
-            if node_counters.get('updates', 0) >= seen + 2:  # the first may have been under way
-                return int(node_counters['dropped_frames'])
-        time.sleep(0.05)
-    raise SystemExit('the node under test published no /diagnostics')
+        # The first message after this call may have been under way before it: wait for two.
+        if not done.wait_for(lambda: node_counters.get('updates', 0) >= seen + 2,
+                             3 * DIAGNOSTICS_PERIOD_S + 1.0):
+            raise SystemExit('the node under test published no /diagnostics')
+        return int(node_counters['dropped_frames'])
 
 
 def _stream(publishers, messages, options, median, arrivals, node_counters, done) -> None:
