@@ -156,3 +156,34 @@ def test_callback_guard_counts_per_kind_logs_each_kind_once_and_returns_the_fall
     assert 'Traceback' in logger.lines[0] and 'negative -1' in logger.lines[0]
     assert 'ZeroDivisionError: zero' in logger.lines[1]
     assert guard.wrap('quiet', callback)(-3) is None  # the default fallback
+
+
+def test_raw_taken_images_decode_as_views_with_a_synchroniser_ready_stamp():
+    import numpy as np
+    from builtin_interfaces.msg import Time
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import CompressedImage, Image
+
+    from wave_stereo_ros.pipeline.errors import MESSAGE, InputError
+    from wave_stereo_ros.pipeline.image_codec import decode_image
+    from wave_stereo_ros.ros.stereo_inputs import RAW_TAKEN, image_from_cdr
+
+    pixels = np.arange(4 * 5 * 3, dtype=np.uint8).reshape(4, 5, 3)
+    sent = Image(height=4, width=5, encoding='rgb8', step=15, data=pixels.tobytes())
+    sent.header.stamp.sec, sent.header.stamp.nanosec = 12, 345
+    sent.header.frame_id = 'left_optical'
+    raw = serialize_message(sent)
+    received = image_from_cdr(raw, RAW_TAKEN[Image], 'left/image_rect')
+    # message_filters' TimeSynchronizer calls rclpy's Time.from_msg, which takes only this type.
+    assert received.header.stamp == Time(sec=12, nanosec=345)
+    assert received.header.frame_id == 'left_optical'
+    assert np.shares_memory(received.data, np.frombuffer(raw, np.uint8))  # no copy
+    np.testing.assert_array_equal(decode_image(received), pixels)
+
+    compressed = CompressedImage(format='jpeg', data=b'\xff\xd8')
+    assert image_from_cdr(serialize_message(compressed), RAW_TAKEN[CompressedImage],
+                          'left/image_rect/compressed').format == 'jpeg'
+    with pytest.raises(InputError, match=r'left/image_rect: the 20-byte message does not '
+                                         r'decode as sensor_msgs/msg/Image') as error:
+        image_from_cdr(raw[:20], RAW_TAKEN[Image], 'left/image_rect')
+    assert error.value.kind == MESSAGE

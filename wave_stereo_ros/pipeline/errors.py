@@ -13,7 +13,7 @@ CALIBRATION = 'calibration'
 STAMP = 'stamp'
 """A header stamp that is invalid, or too far ahead of the clock to be paired."""
 MESSAGE = 'message'
-"""A recorded message that does not decode as its type."""
+"""A recorded or received message that does not decode as its type."""
 INFERENCE = 'inference'
 """Not an input problem: the engine failed on a frame (CUDA out of memory, for example)."""
 OUTPUT = 'output'

@@ -117,5 +117,9 @@ def serialized_view(message) -> Union[bytes, memoryview]:
 
 
 def deserialize(raw, typename: str):
-    """Decode CDR bytes into the rosbags dataclass of `typename`."""
-    return typestore().deserialize_cdr(bytes(raw), typename)
+    """Decode CDR bytes into the rosbags dataclass of `typename`.
+
+    Its arrays are read-only views of `raw`: rosbags slices what it is given, which copies
+    bytes but not a memoryview.
+    """
+    return typestore().deserialize_cdr(memoryview(raw), typename)

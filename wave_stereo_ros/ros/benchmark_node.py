@@ -19,7 +19,9 @@ measure the node itself. ``--stream-seconds S`` then also streams sets faster th
 (``--stream-factor`` times its rate, 1.25 by default, as a 40 Hz camera before a 33 Hz engine)
 for S seconds and reports the node's output rate against the engine's own (1000/MS), and
 the drops the node counted on /diagnostics: with inference and outputs in separate threads,
-the node should keep up with the engine.
+the node should keep up with the engine. It also prints the CPU time the node's process and
+this one (camera and consumers) spent per answered set: on a shared machine wall-clock
+figures wander from run to run, the CPU a frame costs much less.
 Numbers are printed, never asserted.
 """
 
@@ -280,7 +282,8 @@ def _measure(client, options, node_process) -> None:
     print(f'node overhead (total - inference): {median[4]:.1f} ms = '
           f'{100 * median[4] / median[1]:.1f} % of inference')
     if options.stream_seconds > 0:
-        _stream(publishers, messages, options, median, arrivals, node_counters, done)
+        _stream(publishers, messages, options, median, arrivals, node_counters, done,
+                node_process.pid)
 
 
 def _fresh_drop_count(node_counters, done) -> int:
@@ -294,11 +297,21 @@ def _fresh_drop_count(node_counters, done) -> int:
         return int(node_counters['dropped_frames'])
 
 
-def _stream(publishers, messages, options, median, arrivals, node_counters, done) -> None:
-    """Send sets faster than the engine for a while; print the node's rate and its drops."""
+def process_cpu_seconds(pid: int) -> float:
+    """User plus system CPU seconds of process `pid`, all its threads, from /proc (Linux)."""
+    with open(f'/proc/{pid}/stat') as stat:
+        # The command name (field 2) may hold spaces; utime and stime follow it as 12th, 13th.
+        fields = stat.read().rpartition(')')[2].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+
+def _stream(publishers, messages, options, median, arrivals, node_counters, done,
+            node_pid: int) -> None:
+    """Send sets faster than the engine for a while; print the node's rate, drops and CPU."""
     engine_hz = 1e3 / median[1]
     period = 1.0 / (options.stream_factor * engine_hz)
     dropped_before = _fresh_drop_count(node_counters, done)
+    cpu_before = process_cpu_seconds(node_pid), process_cpu_seconds(os.getpid())
     sent, started = 0, time.perf_counter()
     with done:
         answered_before = len(arrivals)
@@ -309,11 +322,16 @@ def _stream(publishers, messages, options, median, arrivals, node_counters, done
     time.sleep(2 * median[3] / 1e3)
     with done:
         answered = len(arrivals) - answered_before
+    node_cpu, own_cpu = (process_cpu_seconds(pid) - before
+                         for pid, before in zip((node_pid, os.getpid()), cpu_before))
     dropped = _fresh_drop_count(node_counters, done) - dropped_before
     node_hz = answered / options.stream_seconds
     print(f'stream: {sent} sets at {1 / period:.1f} Hz for {options.stream_seconds:g} s; '
           f'the node answered {node_hz:.1f} Hz against the engine\'s {engine_hz:.1f} Hz '
           f'({100 * node_hz / engine_hz:.0f} %); dropped {dropped}')
+    per_set = 1e3 / max(answered, 1)
+    print(f'CPU per answered set: node {node_cpu * per_set:.1f} ms, '
+          f'camera and consumers {own_cpu * per_set:.1f} ms')
 
 
 if __name__ == '__main__':

@@ -6,17 +6,23 @@ partners. Either way every message first passes a StampGate (see wave_stereo_ros
 for the eviction policy): a stamp that is invalid or too far in the future is refused before
 it can crash or stall the synchroniser, and the synchroniser is rebuilt empty when the clock
 has gone back behind what it holds, or when it raised (message_filters would keep its lock).
+
+Images are taken raw and decoded by rosbags into views of the received bytes: rclpy's
+conversion copies the pixels twice while holding the interpreter lock, which the output
+threads then wait for (1.6 ms per 1280×720 rgb8 image).
 """
 
 from functools import partial
 from typing import Callable, Optional
 
+from builtin_interfaces.msg import Time as StampMessage
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 
-from wave_stereo_ros.pipeline.errors import InputError
+from wave_stereo_ros.pipeline.errors import MESSAGE, InputError
 from wave_stereo_ros.pipeline.sync import StampGate, StampSynchronizer
+from wave_stereo_ros.pipeline.typestore import deserialize
 
 from .callback_guard import CallbackGuard
 
@@ -32,6 +38,8 @@ INPUTS = (
     ('right/camera_info', CameraInfo),
 )
 IMAGE_TRANSPORTS = ('raw', 'compressed')
+RAW_TAKEN = {Image: 'sensor_msgs/msg/Image', CompressedImage: 'sensor_msgs/msg/CompressedImage'}
+"""Input types taken as CDR bytes, with the rosbags type each is decoded as."""
 
 
 def subscribed_inputs(node: Node, transport: str):
@@ -44,6 +52,22 @@ def subscribed_inputs(node: Node, transport: str):
         return INPUTS
     return tuple((f'{node.resolve_topic_name(topic)}/compressed', CompressedImage)
                  if msg_type is Image else (topic, msg_type) for topic, msg_type in INPUTS)
+
+
+def image_from_cdr(raw: bytes, typename: str, topic: str):
+    """Decode a raw-taken image; its pixels stay a view of `raw`.
+
+    The stamp becomes a builtin_interfaces/Time, which message_filters' synchronisers take.
+    """
+    try:
+        msg = deserialize(raw, typename)
+    except Exception as error:  # rosbags raises several types on malformed CDR
+        raise InputError(f'{topic}: the {len(raw)}-byte message does not decode as '
+                         f'{typename} ({error}); check that the publisher uses that type',
+                         MESSAGE) from None
+    stamp = msg.header.stamp
+    msg.header.stamp = StampMessage(sec=stamp.sec, nanosec=stamp.nanosec)
+    return msg
 
 
 def input_qos(reliable: bool, depth: int) -> QoSProfile:
@@ -122,10 +146,18 @@ class StereoInputs:
         self._subscriptions = [
             node.create_subscription(
                 msg_type, topic,
-                guard.wrap(f'{topic} subscription', partial(self._receive, index, topic)), qos)
+                guard.wrap(f'{topic} subscription', partial(self._receive, index, topic,
+                                                            RAW_TAKEN.get(msg_type))),
+                qos, raw=msg_type in RAW_TAKEN)
             for index, (topic, msg_type) in enumerate(subscribed_inputs(node, transport))]
 
-    def _receive(self, index: int, topic: str, msg) -> None:
+    def _receive(self, index: int, topic: str, raw_typename: Optional[str], msg) -> None:
+        if raw_typename is not None:
+            try:
+                msg = image_from_cdr(msg, raw_typename, topic)
+            except InputError as error:
+                self._on_reject(error)
+                return
         now_ns = self._node.get_clock().now().nanoseconds
         if self._gate.must_reset(now_ns):
             self._reset('the clock went back behind the stamps it held')
