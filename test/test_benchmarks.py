@@ -31,6 +31,14 @@ def line_starting(out, prefix):
     return lines[0]
 
 
+def test_benchmark_pair_has_the_positive_disparity_it_is_made_with():
+    left, right = benchmark.stereo_pair(8, 40, shift=12)
+    assert left.shape == right.shape == (8, 40, 3)
+    # d = x_left - x_right: the left pixel at x is the right one at x - 12.
+    assert (left[:, 12:] == right[:, :-12]).all()
+    assert not (left == right).all()
+
+
 def test_engine_benchmark_reports_latency_memory_stages_and_throughput(capsys):
     assert benchmark.main(["--height", "64", "--width", "96", "--iterations", "2",
                            "--device", "cpu", "--repeats", "2", "--warmup", "1"]) is None

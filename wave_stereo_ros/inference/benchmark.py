@@ -48,10 +48,13 @@ def parse_args(argv=None):
 
 
 def stereo_pair(height, width, shift=12):
-    """Make a textured pair with a constant disparity, so every stage does realistic work."""
+    """Make a textured pair of constant disparity `shift` (left x = right x + shift).
+
+    A real match, rather than noise, makes every stage do realistic work.
+    """
     rng = np.random.default_rng(0)
-    left = rng.integers(0, 256, (height, width + shift, 3), dtype=np.uint8)
-    return np.ascontiguousarray(left[:, shift:]), np.ascontiguousarray(left[:, :width])
+    scene = rng.integers(0, 256, (height, width + shift, 3), dtype=np.uint8)
+    return np.ascontiguousarray(scene[:, :width]), np.ascontiguousarray(scene[:, shift:])
 
 
 def stage_breakdown(engine, left, right):
