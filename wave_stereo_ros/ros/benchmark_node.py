@@ -68,6 +68,11 @@ class StandInEngine:
     """Takes a fixed time per frame and returns the benchmark pair's true disparity."""
 
     def __init__(self, milliseconds: float, **settings):
+        # Imported here, before the node reports ready: the package loads torch, which took
+        # 4 s when it was left to the first frame.
+        from wave_stereo_ros.inference.result import StereoResult
+
+        self._result_class = StereoResult
         self.seconds = milliseconds / 1e3
         self.device, self.precision = 'stand-in', 'fp32'
         self.iterations = settings['iterations']
@@ -82,14 +87,12 @@ class StandInEngine:
         Building the answer is part of that time, as a GPU engine's copy back to the host is
         part of its own.
         """
-        from wave_stereo_ros.inference.result import StereoResult
-
         started = time.perf_counter()
         height, width = left.shape[:2]
         disparity = np.full((height, width), float(SHIFT_PX), np.float32)
         confidence = np.ones((height, width), np.float32)
         time.sleep(max(0.0, self.seconds - (time.perf_counter() - started)))
-        return StereoResult(
+        return self._result_class(
             disparity=disparity, confidence=confidence, network_size=(height, width),
             scale=1.0, iterations=self.iterations, pgcp_injections=0, device=self.device,
             precision=self.precision,
