@@ -388,9 +388,8 @@ def test_bundled_sample_reproduces_the_model_cards_side_by_side_scores(tmp_path,
         assert network[key] == pytest.approx(shipped["wave_stereo"][0][key], abs=0.1), key
         assert scores["sgbm"][key] == pytest.approx(shipped["sgbm"][key], abs=1e-6), key
     assert network["bad3"] < scores["sgbm"]["bad3"], "the bundled weights must beat SGBM's bad-3"
-    # The v2 bar is bad-1 <= 40 %, bad-3 <= 15 % and EPE <= 2.5 px; so far bad-1 is reached
-    # (35.5 %), bad-3 and EPE are not (15.6 %, 2.88 px): this asserts the level reached.
-    assert network["bad1"] <= 36.0 and network["bad3"] < 16.0 and network["epe"] < 2.9, network
+    # The v2 bar (issue 15); the shipped weights score 33.8 %, 13.3 % and 2.41 px.
+    assert network["bad1"] <= 40.0 and network["bad3"] <= 15.0 and network["epe"] <= 2.5, network
 
 
 def test_bundled_sample_and_a_results_bag_exclude_each_other(tmp_path, capsys):
