@@ -31,6 +31,11 @@ os.environ['ROS_HOME'] = str(_SCRATCH / 'ros_home')
 os.environ['TMPDIR'] = str(_SCRATCH / 'tmp')
 (_SCRATCH / 'tmp').mkdir()
 tempfile.tempdir = None  # make tempfile read the new TMPDIR
+# A suite started in the background (`setsid nohup make test &`) inherits SIGINT ignored, and
+# its children would too, so Ctrl-C (and Child.stop's first signal) would not reach them. A
+# handler, unlike an ignore, is reset to the default by exec: children start as in a terminal.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def pytest_report_header(config):

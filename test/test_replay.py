@@ -306,12 +306,8 @@ def test_a_bag_of_hostile_messages_is_replayed_to_the_end_with_every_valid_pair(
 
 
 CHILD = """
-import signal, sys, time
+import sys, time
 from test_evaluate import ErrorPatternEngine
-
-# As in a terminal's foreground job: a suite started in the background (`cmd &` in a script)
-# hands its children SIGINT ignored, and Python then keeps it ignored.
-signal.signal(signal.SIGINT, signal.default_int_handler)
 from wave_stereo_ros.offline import replay_bag
 
 class Slow(ErrorPatternEngine):
