@@ -650,7 +650,10 @@ def test_expensive_outputs_only_with_subscribers_or_when_enabled(harness, monkey
             return _original(*args, **kwargs)
 
         monkeypatch.setattr(stereo_node.outputs, name, counting)
-    harness.frame()
+    stamp, _ = harness.frame()
+    # The disparity goes first; depth and cloud are built on the helper thread meanwhile.
+    for topic in ('depth', 'points2'):
+        harness.sink.wait_stamped(topic, stamp)
     assert all(count >= 1 for count in built.values()), built
 
     for topic in ('points2', 'depth', 'disparity/color', 'confidence'):
