@@ -4,7 +4,8 @@ import threading
 import time
 
 import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+
+from wave_stereo_ros.ros.executor import create_executor, spin_until_shutdown
 
 
 def wait_until(predicate, timeout=30.0, what='condition'):
@@ -22,21 +23,16 @@ class SpinningContext:
     """An rclpy context whose nodes an executor spins in a background thread.
 
     Two of these in one test are two DDS participants, so messages between them really
-    cross DDS.
+    cross DDS. The executor is the one stereo_node spins with.
     """
 
     def __init__(self):
         self.context = rclpy.Context()
         rclpy.init(context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.executor = create_executor(self.context)
+        self.thread = threading.Thread(target=spin_until_shutdown,
+                                       args=(self.executor, self.context), daemon=True)
         self.thread.start()
-
-    def _spin(self):
-        try:
-            self.executor.spin()
-        except ExternalShutdownException:
-            pass
 
     def add(self, node):
         self.executor.add_node(node)
@@ -44,8 +40,8 @@ class SpinningContext:
 
     def close(self):
         nodes = self.executor.get_nodes()
-        self.executor.shutdown()
+        rclpy.try_shutdown(context=self.context)  # ends the spinning loop
         self.thread.join(5.0)
+        self.executor.shutdown()
         for node in nodes:
             node.destroy_node()
-        rclpy.try_shutdown(context=self.context)

@@ -187,3 +187,60 @@ def test_raw_taken_images_decode_as_views_with_a_synchroniser_ready_stamp():
                                          r'decode as sensor_msgs/msg/Image') as error:
         image_from_cdr(raw[:20], RAW_TAKEN[Image], 'left/image_rect')
     assert error.value.kind == MESSAGE
+
+
+@pytest.mark.parametrize('events', [True, False], ids=['events executor', 'fallback'])
+def test_the_executor_runs_callbacks_idles_without_spinning_and_stops_at_shutdown(
+        monkeypatch, events):
+    """The events executor's own spin() holds a core at 100 % while idle (rclpy 7.1.6)."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+
+    from wave_stereo_ros.ros import executor as executor_module
+
+    if not events:
+        monkeypatch.setattr(executor_module, 'EventsExecutor', None)
+    elif executor_module.EventsExecutor is None:
+        pytest.skip('this rclpy has no events executor')
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = Node('executor_probe', context=context)
+    ticks = []
+    node.create_timer(0.05, lambda: ticks.append(time.monotonic()))
+    executor = executor_module.create_executor(context)
+    assert isinstance(executor, SingleThreadedExecutor) != events
+    executor.add_node(node)
+    spinner = threading.Thread(target=executor_module.spin_until_shutdown,
+                               args=(executor, context))
+    spinner.start()
+    try:
+        time.sleep(0.3)
+        busy_from, idle_from = time.process_time(), time.monotonic()
+        time.sleep(1.0)
+        busy = (time.process_time() - busy_from) / (time.monotonic() - idle_from)
+    finally:
+        rclpy.try_shutdown(context=context)
+        spinner.join(3.0)
+        executor.shutdown()
+        node.destroy_node()
+    assert not spinner.is_alive()  # the shutdown ended the loop
+    assert len(ticks) >= 15  # 20 Hz for 1.3 s
+    assert busy < 0.5  # a busy-waiting spin would hold one core: 1.0
+
+
+def test_the_executor_falls_back_where_stderr_is_no_file(monkeypatch):
+    import io
+
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    from wave_stereo_ros.ros.executor import create_executor
+
+    monkeypatch.setattr('sys.stderr', io.StringIO())
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        assert isinstance(create_executor(context), SingleThreadedExecutor)
+    finally:
+        rclpy.try_shutdown(context=context)

@@ -58,11 +58,13 @@ def test_good_start_runs_until_sigint_and_exits_cleanly(spawn, ros_executable, t
     save_checkpoint(weights, WaveStereo(WaveStereoConfig()))
     child = spawn([ros_executable('stereo_node'), '--ros-args', *YAML,
                    '-p', f'weights:={weights}', '-p', 'device:=cpu', '-r', '__ns:=/startup'],
-                  name='stereo_node_good')
+                  name='stereo_node_good', env={'RMW_FASTRTPS_PUBLICATION_MODE': None})
     deadline = time.monotonic() + 120.0
     while 'ready: engine on cpu (fp32)' not in child.output():
         assert child.process.poll() is None, child.output()
         assert time.monotonic() < deadline, child.output()
         time.sleep(0.2)
+    assert 'Fast DDS publication mode: ASYNCHRONOUS (RMW_FASTRTPS_PUBLICATION_MODE)' in (
+        child.output())
     assert child.stop() == 0, child.output()
     assert 'Traceback' not in child.output()

@@ -227,3 +227,17 @@ def test_the_two_thread_output_stage_emits_what_the_sequential_one_does():
     threads = {name: thread for name, _, thread in parallel}
     assert {name for name, thread in threads.items() if thread.startswith('geometry')} == {
         'depth', 'depth/camera_info', 'points2'}
+
+
+def test_asynchronous_publication_is_used_unless_the_user_chose_a_mode(monkeypatch):
+    variable = dds_profile.PUBLICATION_MODE_VARIABLE
+    monkeypatch.delenv(variable, raising=False)
+    monkeypatch.delenv('RMW_IMPLEMENTATION', raising=False)
+    assert dds_profile.use_asynchronous_publication() == 'ASYNCHRONOUS'
+    assert os.environ[variable] == 'ASYNCHRONOUS'
+    monkeypatch.setenv(variable, 'SYNCHRONOUS')
+    assert dds_profile.use_asynchronous_publication() == 'SYNCHRONOUS'
+    monkeypatch.delenv(variable)
+    monkeypatch.setenv('RMW_IMPLEMENTATION', 'rmw_cyclonedds_cpp')
+    assert dds_profile.use_asynchronous_publication() is None
+    assert variable not in os.environ

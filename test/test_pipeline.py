@@ -340,6 +340,45 @@ def test_range_masks_and_fills_match_numpys_semantics():
     for value in (np.nan, -1.0, -2.0):  # each value its own constant, NaN included
         filled = fill_invalid(values.copy(), valid, value)
         np.testing.assert_array_equal(filled, np.where(expected, values, np.float32(value)))
+    into = np.full(values.shape, 7, np.uint8)
+    assert in_range(values, 0.0, 3.0, out=into) is into and np.array_equal(into, valid)
     index = np.array([[3, 7], [9, 254]], np.uint8)
     assert fill_invalid(index, np.array([[255, 0], [0, 255]], np.uint8), 255).tolist() == [
         [3, 255], [255, 254]]
+
+
+@pytest.mark.parametrize('rows, row_bytes', [(720, 5120), (1, 5120), (7, 10**7), (481, 2564)])
+def test_row_bands_cover_every_row_once_in_cache_sized_bands(rows, row_bytes):
+    from wave_stereo_ros.pipeline.row_bands import BAND_BYTES, row_bands
+    bands = row_bands(rows, row_bytes)
+    assert np.concatenate([np.arange(rows)[band] for band in bands]).tolist() == list(range(rows))
+    largest = max(band.stop - band.start for band in bands)
+    assert largest == 1 if row_bytes > BAND_BYTES else largest * row_bytes <= BAND_BYTES
+
+
+def test_outputs_built_in_bands_equal_the_whole_frame_at_once(monkeypatch):
+    """Band edges must not show: every builder gives the same bytes as one band would."""
+    from wave_stereo_ros.pipeline import row_bands
+    height, width = 97, 131  # bands of 3 rows below, with a short last one
+    camera = StereoCamera(**{**stereo_camera(cx_right=CX - 7.0).__dict__, 'width': width,
+                             'height': height})
+    rng = np.random.default_rng(3)
+    disparity = rng.uniform(-20.0, 260.0, (height, width)).astype(np.float32)
+    disparity[rng.random((height, width)) < 0.2] = np.nan
+    rgb = rng.integers(0, 256, (height, width, 3), dtype=np.uint8)
+    header, search = outputs.header(1, 2, 'left_optical'), outputs.DisparityRange(0.0, 192.0)
+
+    def build():
+        disparity_msg = outputs.disparity_image(header, disparity, camera, search)
+        depth = outputs.frame_depth(disparity, camera, min_depth=0.3, max_depth=4.0)
+        clouds = [outputs.point_cloud(header, depth, camera, rgb=colour, decimation=decimation)
+                  for colour in (rgb, None) for decimation in (1, 3)]
+        return ([disparity_msg.image.data.tobytes(), disparity_msg.valid_window, depth.tobytes(),
+                 outputs.color_image(header, disparity, search).data.tobytes()]
+                + [np.asarray(cloud.data).tobytes() for cloud in clouds])
+
+    monkeypatch.setattr(row_bands, 'BAND_BYTES', 3 * width * 4)
+    assert len(row_bands.row_bands(height, width * 4)) == 33
+    in_bands = build()
+    monkeypatch.setattr(row_bands, 'BAND_BYTES', 10**9)
+    assert build() == in_bands

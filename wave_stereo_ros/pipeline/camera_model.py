@@ -138,16 +138,14 @@ class StereoCamera:
                          min(max_depth, float(finite.max)))
         return fill_invalid(depth, valid, np.nan)
 
-    def points_from_depth(self, depth: np.ndarray, stride: int = 1):
-        """Return x, y as (h, w) float32 arrays for `depth`, the depth of every stride-th pixel.
+    def rays(self, shape, stride: int = 1):
+        """Return x/z per column and y/z per row, float32, of every stride-th pixel.
 
-        x, y are z times the per-column (u−cx)/fx and per-row (v−cy)/fy, so a NaN z (an
-        invalid pixel) makes the whole point NaN. Separate planes let a cloud be interleaved
-        in one pass.
+        `shape` is (rows, cols) of the strided grid. A point is x = z·(u−cx)/fx,
+        y = z·(v−cy)/fy, so a NaN z (an invalid pixel) makes the whole point NaN.
         """
-        rows, cols = depth.shape
+        rows, cols = shape
         u = np.arange(0, cols * stride, stride, dtype=np.float64)
         v = np.arange(0, rows * stride, stride, dtype=np.float64)
-        x_per_z = ((u - self.cx_left) / self.fx).astype(np.float32)
-        y_per_z = ((v - self.cy) / self.fy).astype(np.float32)
-        return depth * x_per_z[None, :], depth * y_per_z[:, None]
+        return (((u - self.cx_left) / self.fx).astype(np.float32),
+                ((v - self.cy) / self.fy).astype(np.float32))

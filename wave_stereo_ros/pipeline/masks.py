@@ -11,9 +11,14 @@ import cv2
 import numpy as np
 
 
-def in_range(values: np.ndarray, low: float, high: float) -> np.ndarray:
-    """Return a uint8 mask, 255 where low <= value <= high, 0 elsewhere (NaN included)."""
-    return cv2.inRange(values, float(low), float(high))
+def in_range(values: np.ndarray, low: float, high: float, out=None) -> np.ndarray:
+    """Return a uint8 mask, 255 where low <= value <= high, 0 elsewhere (NaN included).
+
+    ``out``, if given, is a C-contiguous uint8 array of the shape of `values` to write it in.
+    """
+    if out is None:
+        return cv2.inRange(values, float(low), float(high))
+    return cv2.inRange(values, float(low), float(high), dst=out)
 
 
 @functools.lru_cache(maxsize=8)

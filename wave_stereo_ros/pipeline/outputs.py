@@ -14,6 +14,7 @@ import numpy as np
 from .camera_model import StereoCamera
 from .image_codec import image_message
 from .masks import fill_invalid, in_range
+from .row_bands import row_bands
 from .typestore import INFERENCE_INFO, message_class, payload_array
 
 DELTA_D = 1.0 / 16.0
@@ -66,18 +67,25 @@ def disparity_image(msg_header, disparity: np.ndarray, camera: StereoCamera,
     Pixels outside the search range count as invalid too; invalid pixels are written as
     min_disparity − 1, below the valid range, as the message definition asks.
     """
-    image = adjusted_disparity(disparity, camera,
-                               out=payload_array(disparity.shape, np.float32))
+    image = payload_array(disparity.shape, np.float32)
+    valid = np.empty(disparity.shape, np.uint8)
     min_disparity = search_range.minimum - camera.cx_offset
     max_disparity = search_range.maximum - camera.cx_offset
-    valid = in_range(image, min_disparity, max_disparity)
+    for band in _bands(disparity):
+        adjusted_disparity(disparity[band], camera, out=image[band])
+        in_range(image[band], min_disparity, max_disparity, out=valid[band])
+        fill_invalid(image[band], valid[band], np.float32(min_disparity - 1.0))
     window = valid_window(valid)
-    fill_invalid(image, valid, np.float32(min_disparity - 1.0))
     return message_class('stereo_msgs/msg/DisparityImage')(
         header=msg_header, image=image_message(msg_header, image, '32FC1'),
         f=camera.fx, t=camera.baseline, valid_window=window,
         min_disparity=float(min_disparity), max_disparity=float(max_disparity),
         delta_d=DELTA_D)
+
+
+def _bands(plane: np.ndarray) -> list:
+    """Row bands of a float32 plane's shape (see row_bands)."""
+    return row_bands(plane.shape[0], plane.shape[1] * 4)
 
 
 def _point_fields(with_color: bool):
@@ -94,8 +102,11 @@ def frame_depth(disparity: np.ndarray, camera: StereoCamera, *, min_depth: float
     A pixel whose disparity is invalid or whose depth is outside [min_depth, max_depth] is
     NaN. The depth image and the point cloud share it, so a frame computes it once.
     """
-    return camera.depth_from_disparity(adjusted_disparity(disparity, camera), min_depth,
-                                       max_depth, out=payload_array(disparity.shape, np.float32))
+    depth = payload_array(disparity.shape, np.float32)
+    for band in _bands(disparity):
+        camera.depth_from_disparity(adjusted_disparity(disparity[band], camera), min_depth,
+                                    max_depth, out=depth[band])
+    return depth
 
 
 def point_cloud(msg_header, depth: np.ndarray, camera: StereoCamera, *,
@@ -108,15 +119,21 @@ def point_cloud(msg_header, depth: np.ndarray, camera: StereoCamera, *,
     0x00RRGGBB colour.
     """
     z = depth[::decimation, ::decimation]
-    planes = [*camera.points_from_depth(z, decimation), z]
+    x_per_z, y_per_z = camera.rays(z.shape, decimation)
     if rgb is not None:
-        # The packed float 0x00RRGGBB is, as little-endian bytes, B, G, R, 0.
-        bgr0 = cv2.cvtColor(np.ascontiguousarray(rgb[::decimation, ::decimation]),
-                            cv2.COLOR_RGB2BGRA).view(np.uint32)[..., 0]
-        np.bitwise_and(bgr0, np.uint32(0x00FFFFFF), out=bgr0)
-        planes.append(bgr0.view(np.float32))
-    # Interleaves x, y, z(, rgb) in one pass, where serialized_view() frames it in place.
-    cloud = cv2.merge(planes, dst=payload_array((*z.shape, len(planes)), np.float32))
+        rgb = rgb[::decimation, ::decimation]
+    # Built where serialized_view() frames it in place.
+    cloud = payload_array((*z.shape, 3 if rgb is None else 4), np.float32)
+    for band in _bands(z):
+        z_band = z[band]
+        planes = [z_band * x_per_z[None, :], z_band * y_per_z[band, None], z_band]
+        if rgb is not None:
+            # The packed float 0x00RRGGBB is, as little-endian bytes, B, G, R, 0.
+            bgr0 = cv2.cvtColor(np.ascontiguousarray(rgb[band]),
+                                cv2.COLOR_RGB2BGRA).view(np.uint32)[..., 0]
+            np.bitwise_and(bgr0, np.uint32(0x00FFFFFF), out=bgr0)
+            planes.append(bgr0.view(np.float32))
+        cv2.merge(planes, dst=cloud[band])  # interleaves x, y, z(, rgb) in one pass
     rows, cols = cloud.shape[:2]
     point_step = 4 * cloud.shape[2]
     return message_class('sensor_msgs/msg/PointCloud2')(
@@ -142,11 +159,13 @@ def color_image(msg_header, disparity: np.ndarray, search_range: DisparityRange)
     """Colourise raw disparity (turbo, near = warm) as rgb8 for rqt/rviz; invalid is black."""
     low, high = search_range.minimum, search_range.maximum
     scale = (INVALID_COLOUR_INDEX - 1) / max(high - low, 1e-6)
-    # Rounds and saturates to uint8; valid values are >= low, so the absolute value is moot.
-    index = cv2.convertScaleAbs(disparity, alpha=scale, beta=-low * scale)
-    # Invalid pixels: OR with 255 is INVALID_COLOUR_INDEX.
-    cv2.bitwise_or(index, cv2.bitwise_not(in_range(disparity, low, high)), dst=index)
-    rgb = cv2.applyColorMap(index, _COLOUR_TABLE, dst=payload_array((*index.shape, 3), np.uint8))
+    rgb = payload_array((*disparity.shape, 3), np.uint8)
+    for band in _bands(disparity):
+        # Rounds and saturates to uint8; valid values are >= low, so the absolute value is moot.
+        index = cv2.convertScaleAbs(disparity[band], alpha=scale, beta=-low * scale)
+        # Invalid pixels: OR with 255 is INVALID_COLOUR_INDEX.
+        cv2.bitwise_or(index, cv2.bitwise_not(in_range(disparity[band], low, high)), dst=index)
+        cv2.applyColorMap(index, _COLOUR_TABLE, dst=rgb[band])
     return image_message(msg_header, rgb, 'rgb8')
 
 

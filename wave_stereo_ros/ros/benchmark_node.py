@@ -30,6 +30,7 @@ import functools
 import os
 import random
 import signal
+import struct
 import subprocess
 import sys
 import threading
@@ -38,11 +39,10 @@ import time
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from rclpy.time import Time
+from rclpy.serialization import serialize_message
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 from stereo_msgs.msg import DisparityImage
 
@@ -53,6 +53,8 @@ from wave_stereo_ros.pipeline.typestore import deserialize
 from wave_stereo_ros.settings import ENGINE, add_arguments, chosen
 
 from .dds_profile import use_large_data_profile
+from .executor import create_executor, spin_until_shutdown
+from .serialized_publish import serialized_publisher
 from .stereo_node import DIAGNOSTICS_PERIOD_S, build_engine, spin_stereo_node
 
 RELIABLE = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE)
@@ -103,7 +105,12 @@ SHIFT_PX = 32
 
 
 def _inputs(width, height):
-    """Return a textured pair shifted by 32 px and its infos: 0.1 m baseline, f = 0.8·width."""
+    """Return a textured pair shifted by 32 px and its infos: 0.1 m baseline, f = 0.8·width.
+
+    As CDR, serialised once: a camera driver fills its messages in C++ and rcl publishes them
+    without rclpy's conversion of every image (2.4 ms of CPU per set against 0.8 ms), CPU
+    that a Python camera would take from the node under test on a small machine.
+    """
     rng = np.random.default_rng(0)
     left = rng.integers(0, 256, (height, width, 3), dtype=np.uint8)
     right = np.roll(left, -SHIFT_PX, axis=1)
@@ -120,14 +127,19 @@ def _inputs(width, height):
         info.header.frame_id = frame
         info.p = [fx, 0.0, width / 2, tx, 0.0, fx, height / 2, 0.0, 0.0, 0.0, 1.0, 0.0]
         infos.append(info)
-    return images + infos
+    return [bytearray(serialize_message(msg)) for msg in images + infos]
 
 
-def _publish_set(publishers, messages, stamp_ns: int) -> None:
-    stamp = Time(nanoseconds=stamp_ns).to_msg()
-    for publisher, msg in zip(publishers, messages):
-        msg.header.stamp = stamp
-        publisher.publish(msg)
+HEADER_STAMP = struct.Struct('<iI')
+"""sec and nanosec of header.stamp, the first field, after CDR's 4-byte encapsulation header
+(little-endian, as rclpy serialises on every platform this runs on)."""
+
+
+def _publish_set(publishers, frames, stamp_ns: int) -> None:
+    """Stamp the set's CDR in place and publish each message."""
+    for publish, cdr in zip(publishers, frames):
+        HEADER_STAMP.pack_into(cdr, 4, *divmod(stamp_ns, 10**9))
+        publish(cdr)
 
 
 def _parse_arguments(argv):
@@ -181,9 +193,10 @@ def main(argv=None) -> int:
     context = rclpy.Context()
     rclpy.init(context=context)
     client = Node('benchmark_client', context=context, namespace=NAMESPACE)
-    executor = SingleThreadedExecutor(context=context)
+    executor = create_executor(context)
     executor.add_node(client)
-    spinner = threading.Thread(target=executor.spin, daemon=True)
+    spinner = threading.Thread(target=spin_until_shutdown, args=(executor, context),
+                               daemon=True)
     spinner.start()
     try:
         _measure(client, options, node_process)
@@ -194,10 +207,10 @@ def main(argv=None) -> int:
         except subprocess.TimeoutExpired:
             node_process.kill()
             node_process.wait()
-        executor.shutdown()
+        rclpy.try_shutdown(context=context)  # ends the spinner's loop
         spinner.join()  # before the node it spins is destroyed
+        executor.shutdown()
         client.destroy_node()
-        rclpy.try_shutdown(context=context)
     return 0
 
 
@@ -207,6 +220,7 @@ def _measure(client, options, node_process) -> None:
                                           RELIABLE)
                   for topic in ('left/image_rect', 'right/image_rect', 'left/camera_info',
                                 'right/camera_info')]
+    publish = [serialized_publisher(publisher) for publisher in publishers]
     arrivals = {}
     infos = {}
     node_counters = {}
@@ -255,13 +269,13 @@ def _measure(client, options, node_process) -> None:
         if time.monotonic() > deadline:
             raise SystemExit(f'the node under test was not ready in {NODE_START_TIMEOUT_S} s')
         time.sleep(0.05)
-    messages = _inputs(options.width, options.height)
+    frames = _inputs(options.width, options.height)
 
     rows = []
     for frame in range(options.frames + 1):
         stamp_ns = time.time_ns()
         sent = time.perf_counter()
-        _publish_set(publishers, messages, stamp_ns)
+        _publish_set(publish, frames, stamp_ns)
         with done:
             if not done.wait_for(lambda: stamp_ns in infos and stamp_ns in arrivals,
                                  FRAME_TIMEOUT_S):
@@ -285,7 +299,7 @@ def _measure(client, options, node_process) -> None:
     print(f'node overhead (total - inference): {median[4]:.1f} ms = '
           f'{100 * median[4] / median[1]:.1f} % of inference')
     if options.stream_seconds > 0:
-        _stream(publishers, messages, options, median, arrivals, node_counters, done,
+        _stream(publish, frames, options, median, arrivals, node_counters, done,
                 node_process.pid)
 
 
@@ -308,7 +322,7 @@ def process_cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
 
 
-def _stream(publishers, messages, options, median, arrivals, node_counters, done,
+def _stream(publish, frames, options, median, arrivals, node_counters, done,
             node_pid: int) -> None:
     """Send sets faster than the engine for a while; print the node's rate, drops and CPU."""
     engine_hz = 1e3 / median[1]
@@ -319,7 +333,7 @@ def _stream(publishers, messages, options, median, arrivals, node_counters, done
     with done:
         answered_before = len(arrivals)
     while time.perf_counter() - started < options.stream_seconds:
-        _publish_set(publishers, messages, time.time_ns())
+        _publish_set(publish, frames, time.time_ns())
         sent += 1
         time.sleep(max(0.0, started + sent * period - time.perf_counter()))
     time.sleep(2 * median[3] / 1e3)

@@ -1,7 +1,16 @@
-"""The Fast DDS profile for the node's large messages (config/fastdds_large_data.xml says why).
+"""Fast DDS settings for the node's large messages, each kept if the user chose otherwise.
 
-Fast DDS reads its profile file when the process creates its first participant, so this must
-run before rclpy.init.
+- The profile (config/fastdds_large_data.xml says why).
+- Asynchronous publication. In rmw_fastrtps' default synchronous mode, ``publish`` itself
+  copies each message twice more (into RTPS fragments, then into every subscriber's shared
+  memory) on the thread that calls it. In asynchronous mode it copies the message once into
+  the writer's history and Fast DDS's own thread does the rest, so the node's output threads
+  go on to the next message: the outputs of a 720p frame were all handed over 17–19 ms after
+  its decode began instead of 24–26 ms (benchmark_node, Xeon, 2 cores), and the disparity
+  reached its subscriber as soon.
+
+Fast DDS reads both when the process creates its first participant, so these must run before
+rclpy.init.
 """
 
 import os
@@ -12,7 +21,12 @@ from wave_stereo_ros.share import share_file
 PROFILE_VARIABLE = 'FASTRTPS_DEFAULT_PROFILES_FILE'
 LARGE_DATA_PROFILE = 'config/fastdds_large_data.xml'
 FAST_DDS_RMW = 'rmw_fastrtps_cpp'
-"""Jazzy's default middleware; other middlewares ignore the variable."""
+"""Jazzy's default middleware; other middlewares ignore the variables."""
+PUBLICATION_MODE_VARIABLE = 'RMW_FASTRTPS_PUBLICATION_MODE'
+
+
+def _fast_dds() -> bool:
+    return os.environ.get('RMW_IMPLEMENTATION', FAST_DDS_RMW) == FAST_DDS_RMW
 
 
 def use_large_data_profile() -> Optional[str]:
@@ -23,7 +37,7 @@ def use_large_data_profile() -> Optional[str]:
     chosen = os.environ.get(PROFILE_VARIABLE)
     if chosen:
         return chosen
-    if os.environ.get('RMW_IMPLEMENTATION', FAST_DDS_RMW) != FAST_DDS_RMW:
+    if not _fast_dds():
         return None
     try:
         profile = str(share_file(LARGE_DATA_PROFILE))
@@ -31,3 +45,13 @@ def use_large_data_profile() -> Optional[str]:
         return None
     os.environ[PROFILE_VARIABLE] = profile
     return profile
+
+
+def use_asynchronous_publication() -> Optional[str]:
+    """Make Fast DDS send from its own thread unless the user chose a mode; return the mode.
+
+    None means Fast DDS is not the middleware.
+    """
+    if not _fast_dds():
+        return None
+    return os.environ.setdefault(PUBLICATION_MODE_VARIABLE, 'ASYNCHRONOUS')

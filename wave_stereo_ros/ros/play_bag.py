@@ -14,7 +14,6 @@ import threading
 import time
 
 import rclpy
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.utilities import remove_ros_args
@@ -27,6 +26,8 @@ from wave_stereo_ros.pipeline.bagio import (
     read_messages,
 )
 from wave_stereo_ros.pipeline.sync import stamp_nanoseconds
+
+from .executor import create_executor, spin_until_shutdown
 
 STEREO_INPUTS = ('/stereo/left/image_rect', '/stereo/right/image_rect',
                  '/stereo/left/camera_info', '/stereo/right/camera_info',
@@ -150,9 +151,10 @@ def main(argv=None) -> int:
         return 1
     rclpy.init()
     node = Node('play_bag')
-    executor = SingleThreadedExecutor()
+    executor = create_executor()
     executor.add_node(node)
-    spinner = threading.Thread(target=executor.spin, daemon=True)
+    spinner = threading.Thread(target=spin_until_shutdown, args=(executor, node.context),
+                               daemon=True)
     spinner.start()
     try:
         reader = open_reader(args.bag)
@@ -183,7 +185,7 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         return 130
     finally:
-        executor.shutdown()
+        rclpy.try_shutdown()  # ends the spinner's loop
         spinner.join()
+        executor.shutdown()
         node.destroy_node()
-        rclpy.try_shutdown()

@@ -33,7 +33,6 @@ from typing import Any, Callable, Dict, Optional
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -53,7 +52,13 @@ from wave_stereo_ros.pipeline.stereo_set import (
 from wave_stereo_ros.pipeline.typestore import serialized_view
 
 from .callback_guard import CallbackGuard
-from .dds_profile import PROFILE_VARIABLE, use_large_data_profile
+from .dds_profile import (
+    PROFILE_VARIABLE,
+    PUBLICATION_MODE_VARIABLE,
+    use_asynchronous_publication,
+    use_large_data_profile,
+)
+from .executor import create_executor, spin_until_shutdown
 from .frame_stats import FrameStats
 from .latest_slot import LatestSlot
 from .parameters import (
@@ -416,6 +421,7 @@ def spin_stereo_node(engine_factory: Callable[..., Any] = build_engine, args=Non
     """
     tune_for_frame_pipeline()
     profile = use_large_data_profile()
+    publication = use_asynchronous_publication()
     rclpy.init(args=args)
     try:
         node = StereoNode(engine_factory, **node_options)
@@ -426,11 +432,14 @@ def spin_stereo_node(engine_factory: Callable[..., Any] = build_engine, args=Non
         raise SystemExit(1)
     if profile is not None:
         node.get_logger().info(f'Fast DDS profile: {profile} ({PROFILE_VARIABLE})')
-    executor = SingleThreadedExecutor()
+    if publication is not None:
+        node.get_logger().info(f'Fast DDS publication mode: {publication} '
+                               f'({PUBLICATION_MODE_VARIABLE})')
+    executor = create_executor()
     executor.add_node(node)
     try:
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
+        spin_until_shutdown(executor, node.context)
+    except KeyboardInterrupt:
         pass
     except RuntimeError:  # rclpy's RCLError when SIGINT shuts the context mid-wait
         if node.context.ok():
@@ -439,6 +448,7 @@ def spin_stereo_node(engine_factory: Callable[..., Any] = build_engine, args=Non
         # ros2 launch forwards a second SIGINT after the terminal's: it must not cut the
         # clean-up short with a KeyboardInterrupt traceback.
         signal.signal(signal.SIGINT, signal.SIG_IGN)
+        executor.shutdown()  # the events executor's thread must end before the process
         node.destroy_node()
         rclpy.try_shutdown()
 
