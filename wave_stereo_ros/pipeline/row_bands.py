@@ -5,7 +5,8 @@ range test and a fill; or, for the cloud, two multiplications, a colour conversi
 interleave) writes each intermediate plane out to memory and reads it back, while the node's
 other threads, Fast DDS's copies and the subscribers share the same memory bus. One band of
 rows at a time, the intermediates stay in the core's L2 cache: the coloured 720p point cloud
-took 1.9 ms instead of 5.1 ms that way (Xeon, one thread).
+took 1.9 ms that way against 2.5 ms and 5.1 ms whole-frame, in two measurements on a busy day
+(Xeon, one thread).
 """
 
 BAND_BYTES = 256 * 1024

@@ -3,8 +3,8 @@
 rclpy's SingleThreadedExecutor gathers its wait set and picks each ready callback in Python,
 for every callback. The node takes four input messages per stereo set, at camera rate, beside
 two output threads that want the interpreter lock; the events executor (rclpy.experimental,
-in Jazzy since rclpy 7.1.5) dispatches from C++ instead. In benchmark_node (Xeon, 2 cores,
-720p at 40 Hz) it cut the node's CPU per answered set from 36–42 to 32–34 ms, and the
+in Jazzy since rclpy 7.1.4) dispatches from C++ instead. In two runs of benchmark_node (Xeon,
+2 cores, 720p at 40 Hz) it cut the node's CPU per answered set from 36–42 to 32–34 ms, and the
 benchmark's own consumers' from 25–28 to 21–22 ms.
 
 Its ``spin()`` busy-waits (one core at 100 % while idle, rclpy 7.1.6), so processes spin with
@@ -16,7 +16,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
 try:
     from rclpy.experimental import EventsExecutor
-except ImportError:  # rclpy before 7.1.5
+except ImportError:  # rclpy before 7.1.4 (Jazzy)
     EventsExecutor = None
 
 SPIN_TIMEOUT_S = 0.5
