@@ -135,11 +135,11 @@ HEADER_STAMP = struct.Struct('<iI')
 (little-endian, as rclpy serialises on every platform this runs on)."""
 
 
-def _publish_set(publishers, frames, stamp_ns: int) -> None:
-    """Stamp the set's CDR in place and publish each message."""
-    for publish, cdr in zip(publishers, frames):
+def _publish_set(publish, frames, stamp_ns: int) -> None:
+    """Stamp the set's CDR in place and hand each message to its ``publish`` function."""
+    for send, cdr in zip(publish, frames):
         HEADER_STAMP.pack_into(cdr, 4, *divmod(stamp_ns, 10**9))
-        publish(cdr)
+        send(cdr)
 
 
 def _parse_arguments(argv):
