@@ -71,10 +71,11 @@ def disparity_image(msg_header, disparity: np.ndarray, camera: StereoCamera,
     valid = np.empty(disparity.shape, np.uint8)
     min_disparity = search_range.minimum - camera.cx_offset
     max_disparity = search_range.maximum - camera.cx_offset
+    invalid = np.float32(min_disparity - 1.0)
     for band in _bands(disparity):
         adjusted_disparity(disparity[band], camera, out=image[band])
         in_range(image[band], min_disparity, max_disparity, out=valid[band])
-        fill_invalid(image[band], valid[band], np.float32(min_disparity - 1.0))
+        fill_invalid(image[band], valid[band], invalid)
     window = valid_window(valid)
     return message_class('stereo_msgs/msg/DisparityImage')(
         header=msg_header, image=image_message(msg_header, image, '32FC1'),
