@@ -172,6 +172,9 @@ def test_benchmark_node_with_the_real_engine_prints_one_row_per_frame(capsys):
         check_node_row(row)
     assert table["median"] == table["1"]  # one timed frame
     overhead, percent = numbers(line_starting(out, "node overhead"))
+    # The node's process ran the network for the timed frame, tens of ms of CPU.
+    node_cpu_ms, _ = numbers(line_starting(out, "CPU per timed frame:"))
+    assert node_cpu_ms > 0
     assert overhead == table["median"][4]
     assert percent == pytest.approx(100 * overhead / table["median"][1], abs=0.2)
     assert "stream:" not in out

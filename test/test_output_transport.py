@@ -226,7 +226,7 @@ def test_the_two_thread_output_stage_emits_what_the_sequential_one_does():
     assert len(parallel[-1][1]) == len(sequential[-1][1])
     threads = {name: thread for name, _, thread in parallel}
     assert {name for name, thread in threads.items() if thread.startswith('geometry')} == {
-        'depth', 'depth/camera_info', 'points2'}
+        'points2'}
 
 
 def test_asynchronous_publication_is_used_unless_the_user_chose_a_mode(monkeypatch):

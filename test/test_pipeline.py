@@ -60,6 +60,18 @@ def test_mono_encodings_replicate_and_honour_byte_order():
         np.testing.assert_array_equal(decode_image(msg)[0, :, 0], [0, 100, 255])
 
 
+def test_rgb8_without_row_padding_decodes_to_a_view_of_the_message():
+    msg = RawImage(RGB.tobytes(), 2, 3, 'rgb8', 9)
+    decoded = decode_image(msg)
+    np.testing.assert_array_equal(decoded, RGB)
+    assert np.shares_memory(decoded, np.frombuffer(msg.data, np.uint8))
+    padded = RawImage(np.pad(RGB.reshape(2, 9), ((0, 0), (0, 3))).tobytes(), 2, 3, 'rgb8', 12)
+    decoded = decode_image(padded)
+    np.testing.assert_array_equal(decoded, RGB)
+    assert decoded.flags.c_contiguous
+    assert not np.shares_memory(decoded, np.frombuffer(padded.data, np.uint8))
+
+
 @pytest.mark.parametrize('msg, fragment', [
     (RawImage(b'\0' * 12, 2, 2, 'bayer_rggb8', 6), 'unsupported encoding'),
     (RawImage(b'\0' * 11, 2, 2, 'rgb8', 6), 'truncated'),
@@ -382,3 +394,21 @@ def test_outputs_built_in_bands_equal_the_whole_frame_at_once(monkeypatch):
     in_bands = build()
     monkeypatch.setattr(row_bands, 'BAND_BYTES', 10**9)
     assert build() == in_bands
+
+
+def test_freezing_start_up_objects_keeps_collecting_later_garbage():
+    import subprocess
+    import sys
+    script = (
+        'import gc, weakref\n'
+        'from wave_stereo_ros.pipeline.process_tuning import freeze_startup_objects\n'
+        'frozen = freeze_startup_objects()\n'
+        'assert frozen == gc.get_freeze_count() > 1000, frozen\n'
+        'class Node: pass\n'
+        'a, b = Node(), Node(); a.other, b.other = b, a; alive = weakref.ref(a)\n'
+        'del a, b\n'
+        'assert alive() is not None\n'
+        'gc.collect()\n'
+        'assert alive() is None\n'
+        'assert gc.get_freeze_count() == frozen\n')
+    subprocess.run([sys.executable, '-c', script], check=True)

@@ -65,14 +65,16 @@ def _decode_compressed(msg, name: str) -> np.ndarray:
         return cv2.cvtColor(pixels, cv2.COLOR_GRAY2RGB)
     if pixels.shape[2] == 4:
         return cv2.cvtColor(pixels, cv2.COLOR_BGRA2RGB if stored_bgr else cv2.COLOR_RGBA2RGB)
-    return cv2.cvtColor(pixels, cv2.COLOR_BGR2RGB) if stored_bgr else pixels.copy()
+    return cv2.cvtColor(pixels, cv2.COLOR_BGR2RGB) if stored_bgr else pixels
 
 
 def decode_image(msg, name: str = 'image') -> np.ndarray:
     """Return the image (an Image or a CompressedImage) as contiguous H×W×3 uint8 RGB.
 
-    The array is always a new, writable one (never a view of the message's buffer), so
-    callers may hand it to torch.from_numpy or modify it.
+    An rgb8 image without row padding needs no conversion: the array is then a view of the
+    message's pixels (read-only when its buffer is, as a raw-taken or bagged message's is),
+    which spares a copy of both images per frame. Every other image gives a new array.
+    Copy the result before writing to it. (StereoEngine pads its inputs into new arrays.)
 
     Row padding (`step`) and byte order are honoured. 16-bit mono is mapped onto 8 bits by
     value/257 (full range), and mono is replicated to three channels because the network
@@ -109,7 +111,7 @@ def decode_image(msg, name: str = 'image') -> np.ndarray:
     else:
         pixels = rows.reshape(height, width, channels)
     if to_rgb is None:
-        return pixels.copy()
+        return np.ascontiguousarray(pixels)  # copies only padded rows
     return cv2.cvtColor(pixels, to_rgb)
 
 

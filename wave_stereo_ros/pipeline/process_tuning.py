@@ -9,10 +9,16 @@
 - **OpenCV runs each call on the calling thread.** The node's output thread works beside the
   inference thread and the DDS threads; OpenCV's own worker pool then waits for cores the
   others hold (the disparity colour map took 8.6 ms with it, 2.9 ms without, in the node).
+- **The collector leaves the start-up objects alone.** With torch and a model loaded, a
+  process holds about 400,000 objects that live as long as it does, and each full
+  collection walks them all: 232 ms, holding the interpreter lock (Xeon, 2 cores). The
+  messages of a 30 Hz stream set one off every few seconds (six in a 25 s benchmark run),
+  and every thread of the node stood still for it.
 """
 
 import ctypes
 import ctypes.util
+import gc
 
 import cv2
 
@@ -31,6 +37,17 @@ def reuse_freed_memory() -> bool:
         return False
     return (mallopt(M_MMAP_THRESHOLD, MMAP_THRESHOLD_BYTES) == 1
             and mallopt(M_TRIM_THRESHOLD, TRIM_THRESHOLD_BYTES) == 1)
+
+
+def freeze_startup_objects() -> int:
+    """Collect once, then exclude every object alive now from later collections.
+
+    Call it when start-up is over (the engine built); objects made later are collected as
+    usual. Returns how many objects were frozen.
+    """
+    gc.collect()
+    gc.freeze()
+    return gc.get_freeze_count()
 
 
 def tune_for_frame_pipeline() -> bool:

@@ -70,25 +70,27 @@ def emit_frame_outputs(emit: Callable[[str, object], None], msg_header, result, 
     inference_info goes last, because it reports the total time since ``started`` (a
     time.perf_counter() value).
 
-    With a ``pool`` (``emit`` must then be thread-safe), the depth image and the point cloud
-    are built and emitted on it while this thread does the disparity, colour and confidence
-    images. NumPy, OpenCV and the node's publishing release the interpreter lock, so the
-    two halves, about equal in cost, run on two cores.
+    With a ``pool`` (``emit`` must then be thread-safe), the depth plane and the point cloud
+    are built on it, and the cloud emitted, while this thread emits the disparity, depth,
+    colour and confidence images. NumPy, OpenCV and the node's publishing release the
+    interpreter lock, so the two halves run on two cores; the cloud, the largest message,
+    is about half of the work by itself (720p: 2.3 ms to build, 2.7 ms to publish), so
+    its thread publishes nothing else.
     """
     disparity = thresholded_disparity(result, settings.confidence_threshold)
     search_range = outputs.DisparityRange(0.0, float(settings.max_disparity))
+    disparity_emitted = threading.Event()
 
-    def emit_geometry() -> float:
-        """Emit depth and cloud; return the cloud's milliseconds."""
-        if not (settings.depth or settings.point_cloud):
-            return 0.0
-        depth = outputs.frame_depth(disparity, camera, min_depth=settings.min_depth,
-                                    max_depth=settings.max_depth)
-        if settings.depth:
-            emit('depth', outputs.depth_image(msg_header, depth, settings.depth_encoding))
-            emit('depth/camera_info', outputs.camera_info_copy(msg_header, left_info))
-        if not settings.point_cloud:
-            return 0.0
+    def depth_plane():
+        return outputs.frame_depth(disparity, camera, min_depth=settings.min_depth,
+                                   max_depth=settings.max_depth)
+
+    def emit_depth(depth) -> None:
+        emit('depth', outputs.depth_image(msg_header, depth, settings.depth_encoding))
+        emit('depth/camera_info', outputs.camera_info_copy(msg_header, left_info))
+
+    def emit_cloud(depth) -> float:
+        """Emit the cloud once the disparity is out; return the cloud's milliseconds."""
         cloud_started = time.perf_counter()
         cloud = outputs.point_cloud(
             msg_header, depth, camera, rgb=left_rgb if settings.point_cloud_color else None,
@@ -97,19 +99,31 @@ def emit_frame_outputs(emit: Callable[[str, object], None], msg_header, result, 
         emit('points2', cloud)
         return (time.perf_counter() - cloud_started) * 1e3
 
-    disparity_emitted = threading.Event()
-    geometry = pool.submit(emit_geometry) if pool is not None else None
+    geometry = settings.depth or settings.point_cloud
+    depth = cloud = None  # futures on the pool
+    if pool is not None and geometry:
+        depth = pool.submit(depth_plane)
+        if settings.point_cloud:
+            cloud = pool.submit(lambda: emit_cloud(depth.result()))
     try:
         emit('disparity', outputs.disparity_image(msg_header, disparity, camera, search_range))
     finally:  # a failed disparity must not leave the cloud waiting
         disparity_emitted.set()
-    point_cloud_ms = emit_geometry() if geometry is None else None
+    point_cloud_ms = 0.0
+    if pool is None and geometry:
+        plane = depth_plane()
+        if settings.depth:
+            emit_depth(plane)
+        if settings.point_cloud:
+            point_cloud_ms = emit_cloud(plane)
+    elif settings.depth:
+        emit_depth(depth.result())
     if settings.color:
         emit('disparity/color', outputs.color_image(msg_header, disparity, search_range))
     if settings.confidence:
         emit('confidence', outputs.confidence_image(msg_header, result.confidence))
-    if geometry is not None:
-        point_cloud_ms = geometry.result()
+    if cloud is not None:
+        point_cloud_ms = cloud.result()
     emit('inference_info', outputs.inference_info(
         msg_header, result, decode_ms=decode_ms, point_cloud_ms=point_cloud_ms,
         total_ms=(time.perf_counter() - started) * 1e3, dropped_frames=dropped_frames))

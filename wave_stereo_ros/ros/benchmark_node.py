@@ -19,9 +19,11 @@ measure the node itself. ``--stream-seconds S`` then also streams sets faster th
 (``--stream-factor`` times its rate, 1.25 by default, as a 40 Hz camera before a 33 Hz engine)
 for S seconds and reports the node's output rate against the engine's own (1000/MS), and
 the drops the node counted on /diagnostics: with inference and outputs in separate threads,
-the node should keep up with the engine. It also prints the CPU time the node's process and
-this one (camera and consumers) spent per answered set: on a shared machine wall-clock
-figures wander from run to run, the CPU a frame costs much less.
+the node should keep up with the engine. Both phases also print the CPU time the node's
+process and this one (camera and consumers) spent per timed frame and per answered set: on
+a shared machine a wall-clock figure depends on what else the cores run, the CPU time
+mostly on how fast the host lets them run, so the two together tell a slow node from a
+slow host.
 Numbers are printed, never asserted.
 """
 
@@ -273,6 +275,8 @@ def _measure(client, options, node_process) -> None:
 
     rows = []
     for frame in range(options.frames + 1):
+        if frame == 1:
+            cpu_before = _cpu_seconds(node_process.pid)
         stamp_ns = time.time_ns()
         sent = time.perf_counter()
         _publish_set(publish, frames, stamp_ns)
@@ -294,8 +298,10 @@ def _measure(client, options, node_process) -> None:
         print(f'{label:>7}' + ''.join(f'{value:9.1f}' for value in row))
         if frame:
             rows.append(row)
+    cpu_spent = _cpu_seconds(node_process.pid) - cpu_before
     median = np.median(np.asarray(rows), axis=0)
     print(' median' + ''.join(f'{value:9.1f}' for value in median))
+    _print_cpu('timed frame', cpu_spent, options.frames)
     print(f'node overhead (total - inference): {median[4]:.1f} ms = '
           f'{100 * median[4] / median[1]:.1f} % of inference')
     if options.stream_seconds > 0:
@@ -322,13 +328,23 @@ def process_cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
 
 
+def _cpu_seconds(node_pid: int) -> np.ndarray:
+    """CPU seconds spent so far by the node under test and by this process."""
+    return np.array([process_cpu_seconds(node_pid), process_cpu_seconds(os.getpid())])
+
+
+def _print_cpu(what: str, spent: np.ndarray, count: int) -> None:
+    node_ms, own_ms = spent * 1e3 / max(count, 1)
+    print(f'CPU per {what}: node {node_ms:.1f} ms, camera and consumers {own_ms:.1f} ms')
+
+
 def _stream(publish, frames, options, median, arrivals, node_counters, done,
             node_pid: int) -> None:
     """Send sets faster than the engine for a while; print the node's rate, drops and CPU."""
     engine_hz = 1e3 / median[1]
     period = 1.0 / (options.stream_factor * engine_hz)
     dropped_before = _fresh_drop_count(node_counters, done)
-    cpu_before = process_cpu_seconds(node_pid), process_cpu_seconds(os.getpid())
+    cpu_before = _cpu_seconds(node_pid)
     sent, started = 0, time.perf_counter()
     with done:
         answered_before = len(arrivals)
@@ -339,16 +355,13 @@ def _stream(publish, frames, options, median, arrivals, node_counters, done,
     time.sleep(2 * median[3] / 1e3)
     with done:
         answered = len(arrivals) - answered_before
-    node_cpu, own_cpu = (process_cpu_seconds(pid) - before
-                         for pid, before in zip((node_pid, os.getpid()), cpu_before))
+    cpu_spent = _cpu_seconds(node_pid) - cpu_before
     dropped = _fresh_drop_count(node_counters, done) - dropped_before
     node_hz = answered / options.stream_seconds
     print(f'stream: {sent} sets at {1 / period:.1f} Hz for {options.stream_seconds:g} s; '
           f'the node answered {node_hz:.1f} Hz against the engine\'s {engine_hz:.1f} Hz '
           f'({100 * node_hz / engine_hz:.0f} %); dropped {dropped}')
-    per_set = 1e3 / max(answered, 1)
-    print(f'CPU per answered set: node {node_cpu * per_set:.1f} ms, '
-          f'camera and consumers {own_cpu * per_set:.1f} ms')
+    _print_cpu('answered set', cpu_spent, answered)
 
 
 if __name__ == '__main__':

@@ -43,7 +43,10 @@ from stereo_msgs.msg import DisparityImage
 from wave_stereo_ros.msg import StereoInferenceInfo
 from wave_stereo_ros.pipeline import outputs
 from wave_stereo_ros.pipeline.errors import INFERENCE, OUTPUT, InputError
-from wave_stereo_ros.pipeline.process_tuning import tune_for_frame_pipeline
+from wave_stereo_ros.pipeline.process_tuning import (
+    freeze_startup_objects,
+    tune_for_frame_pipeline,
+)
 from wave_stereo_ros.pipeline.stereo_set import (
     OutputSettings,
     decode_stereo_set,
@@ -438,6 +441,7 @@ def spin_stereo_node(engine_factory: Callable[..., Any] = build_engine, args=Non
     executor = create_executor()
     executor.add_node(node)
     try:
+        freeze_startup_objects()  # a Ctrl-C during its collection ends the node cleanly too
         spin_until_shutdown(executor, node.context)
     except KeyboardInterrupt:
         pass
