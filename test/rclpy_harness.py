@@ -1,11 +1,10 @@
 """Helpers shared by the tests that talk to nodes over loopback DDS."""
 
-import threading
 import time
 
 import rclpy
 
-from wave_stereo_ros.ros.executor import create_executor, spin_until_shutdown
+from wave_stereo_ros.ros.executor import BackgroundSpinner
 
 
 def wait_until(predicate, timeout=30.0, what='condition'):
@@ -29,19 +28,10 @@ class SpinningContext:
     def __init__(self):
         self.context = rclpy.Context()
         rclpy.init(context=self.context)
-        self.executor = create_executor(self.context)
-        self.thread = threading.Thread(target=spin_until_shutdown,
-                                       args=(self.executor, self.context), daemon=True)
-        self.thread.start()
+        self._spinner = BackgroundSpinner(self.context)
 
     def add(self, node):
-        self.executor.add_node(node)
-        return node
+        return self._spinner.add(node)
 
     def close(self):
-        nodes = self.executor.get_nodes()
-        rclpy.try_shutdown(context=self.context)  # ends the spinning loop
-        self.thread.join(5.0)
-        self.executor.shutdown()
-        for node in nodes:
-            node.destroy_node()
+        self._spinner.stop(join_timeout_s=5.0)

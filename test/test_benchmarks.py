@@ -13,6 +13,7 @@ import pytest
 from test_evaluate import write_shifted_pair_bag
 
 from wave_stereo_ros.inference import backend_benchmark, benchmark
+from wave_stereo_ros.machine import cpu_name
 from wave_stereo_ros.offline import benchmark as offline_benchmark
 from wave_stereo_ros.pipeline.bagio import open_reader
 
@@ -166,6 +167,7 @@ def test_benchmark_node_with_the_real_engine_prints_one_row_per_frame(capsys):
                                 "--device", "cpu", "--iterations", "1"]) == 0
     out = capsys.readouterr().out
     assert out.startswith("96x64, torch engine on cpu (fp32), 1 iterations, network scale 1,")
+    assert f"; CPU {cpu_name()}\n" in out
     table = node_table(out)
     assert list(table) == ["warm-up", "1", "median"]
     for row in table.values():
@@ -200,3 +202,11 @@ def test_benchmark_node_stand_in_streams_and_reports_throughput(capsys):
     assert input_hz == pytest.approx(1.25 * engine_hz, rel=0.02)
     assert 0 < node_hz * seconds <= sent  # every answer is to a set sent in the stream
     assert percent == pytest.approx(100 * node_hz / engine_hz, abs=1.0)
+
+
+def test_cpu_name_gives_the_model_and_the_usable_cores():
+    import os
+    model, cores = cpu_name().rsplit(", ", 1)
+    assert cores == f"{len(os.sched_getaffinity(0))} cores"
+    with open("/proc/cpuinfo") as cpuinfo:  # Linux, as CI and the robots run
+        assert f"model name\t: {model}\n" in cpuinfo.read()

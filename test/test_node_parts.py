@@ -205,26 +205,20 @@ def test_the_executor_runs_callbacks_idles_without_spinning_and_stops_at_shutdow
         pytest.skip('this rclpy has no events executor')
     context = rclpy.Context()
     rclpy.init(context=context)
-    node = Node('executor_probe', context=context)
+    spinner = executor_module.BackgroundSpinner(context)
+    assert isinstance(spinner.executor, SingleThreadedExecutor) != events
+    node = spinner.add(Node('executor_probe', context=context))
     ticks = []
     node.create_timer(0.05, lambda: ticks.append(time.monotonic()))
-    executor = executor_module.create_executor(context)
-    assert isinstance(executor, SingleThreadedExecutor) != events
-    executor.add_node(node)
-    spinner = threading.Thread(target=executor_module.spin_until_shutdown,
-                               args=(executor, context))
-    spinner.start()
     try:
         time.sleep(0.3)
         busy_from, idle_from = time.process_time(), time.monotonic()
         time.sleep(1.0)
         busy = (time.process_time() - busy_from) / (time.monotonic() - idle_from)
     finally:
-        rclpy.try_shutdown(context=context)
-        spinner.join(3.0)
-        executor.shutdown()
-        node.destroy_node()
-    assert not spinner.is_alive()  # the shutdown ended the loop
+        spinner.stop(join_timeout_s=3.0)
+    assert not spinner.thread.is_alive()  # the shutdown ended the loop
+    assert not context.ok() and not list(node.timers)  # then the node was destroyed
     assert len(ticks) >= 15  # 20 Hz for 1.3 s
     assert busy < 0.5  # a busy-waiting spin would hold one core: 1.0
 

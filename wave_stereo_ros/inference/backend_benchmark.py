@@ -21,6 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..machine import cpu_name
+
 CPU_CONFIGS = ("torch:fp32", "torch:bf16", "onnxruntime:fp32", "openvino:fp32",
                "openvino:bf16")
 GPU_CONFIGS = ("torch:fp32", "torch:fp16", "torch:bf16", "onnxruntime/cuda:fp32",
@@ -207,17 +209,6 @@ def _machine() -> str:
     except ImportError:
         pass
     return cpu_name()
-
-
-def cpu_name() -> str:
-    """Name this machine's CPU model (from /proc/cpuinfo on Linux)."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return "unknown CPU"
 
 
 if __name__ == "__main__":

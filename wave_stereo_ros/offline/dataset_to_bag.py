@@ -23,7 +23,7 @@ from ..pipeline.bagio import DEFAULT_STORAGE, STORAGES, BagError, BagWriter
 from ..pipeline.camera_model import StereoCamera
 from ..pipeline.image_codec import COMPRESSED_CODECS, compressed_image_message, image_message
 from ..pipeline.outputs import DisparityRange, disparity_image, header
-from ..pipeline.typestore import message_class
+from ..pipeline.typestore import CAMERA_INFO, message_class
 from .datasets import FORMATS, DatasetError, StereoSample, find_scenes
 
 LEFT_IMAGE = "/stereo/left/image_rect"
@@ -45,7 +45,7 @@ def camera_info(msg_header, sample: StereoSample, right: bool):
     cx = sample.cx_right if right else sample.cx_left
     tx = -f * sample.baseline_m if right else 0.0
     height, width = sample.left_rgb.shape[:2]
-    return message_class("sensor_msgs/msg/CameraInfo")(
+    return message_class(CAMERA_INFO)(
         header=msg_header, height=height, width=width, distortion_model="plumb_bob",
         d=np.zeros(5), k=np.array([f, 0, cx, 0, f, cy, 0, 0, 1], dtype=np.float64),
         r=np.eye(3).reshape(-1), p=np.array([f, 0, cx, tx, 0, f, cy, 0, 0, 0, 1, 0],

@@ -39,11 +39,9 @@ from ..pipeline.bagio import (
 from ..pipeline.errors import INFERENCE, MESSAGE, InputError
 from ..pipeline.stereo_set import OutputSettings, decode_stereo_set, emit_frame_outputs
 from ..pipeline.sync import StampGate, StampSynchronizer
+from ..pipeline.typestore import CAMERA_INFO, COMPRESSED_IMAGE, IMAGE
 from ..settings import DEFAULTS, ENGINE, OUTPUT, SYNC, add_arguments, chosen
 
-IMAGE = "sensor_msgs/msg/Image"
-COMPRESSED_IMAGE = "sensor_msgs/msg/CompressedImage"
-CAMERA_INFO = "sensor_msgs/msg/CameraInfo"
 NODE_NAME = "stereo_node"
 
 

@@ -12,7 +12,7 @@ import cv2
 import numpy as np
 
 from .errors import ENCODING, IMAGE_LAYOUT, PAYLOAD, InputError
-from .typestore import message_class
+from .typestore import COMPRESSED_IMAGE, IMAGE, message_class
 
 # encoding -> (channels, bytes per channel, OpenCV conversion to RGB or None when already RGB)
 _LAYOUTS = {
@@ -123,7 +123,7 @@ def compressed_image_message(header, rgb: np.ndarray, codec: str):
                             cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
     if not ok:
         raise ValueError(f'OpenCV could not {codec}-encode a {rgb.shape} image')
-    return message_class('sensor_msgs/msg/CompressedImage')(
+    return message_class(COMPRESSED_IMAGE)(
         header=header, format=f'rgb8; {codec} compressed bgr8', data=data.reshape(-1))
 
 
@@ -131,6 +131,6 @@ def image_message(header, array: np.ndarray, encoding: str):
     """Wrap a numpy image (H×W or H×W×C, little-endian) into a rosbags sensor_msgs/Image."""
     array = np.ascontiguousarray(array)
     height, width = array.shape[:2]
-    return message_class('sensor_msgs/msg/Image')(
+    return message_class(IMAGE)(
         header=header, height=height, width=width, encoding=encoding, is_bigendian=0,
         step=array.nbytes // height, data=array.reshape(-1).view(np.uint8))

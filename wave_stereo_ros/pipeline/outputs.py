@@ -15,7 +15,7 @@ from .camera_model import StereoCamera
 from .image_codec import image_message
 from .masks import fill_invalid, in_range
 from .row_bands import row_bands
-from .typestore import INFERENCE_INFO, message_class, payload_array
+from .typestore import CAMERA_INFO, INFERENCE_INFO, message_class, payload_array
 
 DELTA_D = 1.0 / 16.0
 """Disparity step reported in DisparityImage.delta_d.
@@ -218,7 +218,7 @@ def camera_info_copy(msg_header, info):
     depth/camera_info is the left camera's: depth images are registered to the left view.
     """
     roi = info.roi
-    return message_class('sensor_msgs/msg/CameraInfo')(
+    return message_class(CAMERA_INFO)(
         header=msg_header, height=int(info.height), width=int(info.width),
         distortion_model=str(info.distortion_model), d=np.asarray(info.d, np.float64),
         k=np.asarray(info.k, np.float64), r=np.asarray(info.r, np.float64),

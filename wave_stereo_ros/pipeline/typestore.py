@@ -15,6 +15,9 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from ..share import PACKAGE, share_file
 
 INFERENCE_INFO = f'{PACKAGE}/msg/StereoInferenceInfo'
+IMAGE = 'sensor_msgs/msg/Image'
+COMPRESSED_IMAGE = 'sensor_msgs/msg/CompressedImage'
+CAMERA_INFO = 'sensor_msgs/msg/CameraInfo'
 
 
 def _message_definition(name: str) -> str:
@@ -35,7 +38,7 @@ def message_class(typename: str):
     return typestore().types[typename]
 
 
-PAYLOAD_HOLDERS = {'sensor_msgs/msg/Image': None, 'sensor_msgs/msg/PointCloud2': None,
+PAYLOAD_HOLDERS = {IMAGE: None, 'sensor_msgs/msg/PointCloud2': None,
                    'stereo_msgs/msg/DisparityImage': 'image'}
 """Types whose uint8 ``data`` is the bulk of the message: None holds it itself, else the field."""
 

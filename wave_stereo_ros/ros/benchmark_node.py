@@ -48,6 +48,7 @@ from rclpy.serialization import serialize_message
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 from stereo_msgs.msg import DisparityImage
 
+from wave_stereo_ros.machine import cpu_name
 from wave_stereo_ros.msg import StereoInferenceInfo
 from wave_stereo_ros.pipeline.process_tuning import reuse_freed_memory
 from wave_stereo_ros.pipeline.sync import stamp_nanoseconds
@@ -55,7 +56,7 @@ from wave_stereo_ros.pipeline.typestore import deserialize
 from wave_stereo_ros.settings import ENGINE, add_arguments, chosen
 
 from .dds_profile import use_large_data_profile
-from .executor import create_executor, spin_until_shutdown
+from .executor import BackgroundSpinner
 from .serialized_publish import serialized_publisher
 from .stereo_node import DIAGNOSTICS_PERIOD_S, build_engine, spin_stereo_node
 
@@ -194,12 +195,8 @@ def main(argv=None) -> int:
     reuse_freed_memory()
     context = rclpy.Context()
     rclpy.init(context=context)
-    client = Node('benchmark_client', context=context, namespace=NAMESPACE)
-    executor = create_executor(context)
-    executor.add_node(client)
-    spinner = threading.Thread(target=spin_until_shutdown, args=(executor, context),
-                               daemon=True)
-    spinner.start()
+    spinner = BackgroundSpinner(context)
+    client = spinner.add(Node('benchmark_client', context=context, namespace=NAMESPACE))
     try:
         _measure(client, options, node_process)
     finally:
@@ -209,10 +206,7 @@ def main(argv=None) -> int:
         except subprocess.TimeoutExpired:
             node_process.kill()
             node_process.wait()
-        rclpy.try_shutdown(context=context)  # ends the spinner's loop
-        spinner.join()  # before the node it spins is destroyed
-        executor.shutdown()
-        client.destroy_node()
+        spinner.stop()
     return 0
 
 
@@ -289,7 +283,8 @@ def _measure(client, options, node_process) -> None:
             print(f'{options.width}x{options.height}, {options.backend} engine on '
                   f'{info.device} ({info.precision}), {options.iterations} iterations, '
                   f'network scale {options.network_scale:g}, '
-                  f'weights {options.weights or "bundled default (random if absent)"}')
+                  f'weights {options.weights or "bundled default (random if absent)"}; '
+                  f'CPU {cpu_name()}')
             print('frame  decode  inference  cloud  total  overhead  end-to-end  e2e-inference')
         end_to_end = (arrivals[stamp_ns] - sent) * 1e3
         row = (info.decode_ms, info.inference_ms, info.point_cloud_ms, info.total_ms,

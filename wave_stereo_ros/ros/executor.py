@@ -12,6 +12,10 @@ Its ``spin()`` busy-waits (one core at 100 % while idle, rclpy 7.1.6), so proces
 events executor, or cannot make one, the SingleThreadedExecutor serves instead.
 """
 
+import threading
+from typing import Optional
+
+import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
 try:
@@ -47,3 +51,34 @@ def spin_until_shutdown(executor, context) -> None:
             executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
     except ExternalShutdownException:
         pass
+
+
+class BackgroundSpinner:
+    """Spin the nodes of an initialised `context` on a daemon thread, with :func:`create_executor`.
+
+    :meth:`stop` ends it in the one order that is safe: shut the context down (which ends the
+    loop), join the thread, shut the executor down (without that, the events executor's
+    thread outlived the process and aborted it: "terminate called without an active
+    exception"), and only then destroy the nodes it spun.
+    """
+
+    def __init__(self, context):
+        self.context = context
+        self.executor = create_executor(context)
+        self.thread = threading.Thread(target=spin_until_shutdown,
+                                       args=(self.executor, context), daemon=True)
+        self.thread.start()
+
+    def add(self, node):
+        """Spin `node` too; return it."""
+        self.executor.add_node(node)
+        return node
+
+    def stop(self, join_timeout_s: Optional[float] = None) -> None:
+        """Shut the context down, then the thread, the executor and the nodes, in that order."""
+        nodes = self.executor.get_nodes()
+        rclpy.try_shutdown(context=self.context)
+        self.thread.join(join_timeout_s)
+        self.executor.shutdown()
+        for node in nodes:
+            node.destroy_node()

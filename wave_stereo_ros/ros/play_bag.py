@@ -27,7 +27,7 @@ from wave_stereo_ros.pipeline.bagio import (
 )
 from wave_stereo_ros.pipeline.sync import stamp_nanoseconds
 
-from .executor import create_executor, spin_until_shutdown
+from .executor import BackgroundSpinner
 
 STEREO_INPUTS = ('/stereo/left/image_rect', '/stereo/right/image_rect',
                  '/stereo/left/camera_info', '/stereo/right/camera_info',
@@ -150,12 +150,8 @@ def main(argv=None) -> int:
         print('play_bag: --rate must be > 0', file=sys.stderr)
         return 1
     rclpy.init()
-    node = Node('play_bag')
-    executor = create_executor()
-    executor.add_node(node)
-    spinner = threading.Thread(target=spin_until_shutdown, args=(executor, node.context),
-                               daemon=True)
-    spinner.start()
+    spinner = BackgroundSpinner(rclpy.get_default_context())
+    node = spinner.add(Node('play_bag'))
     try:
         reader = open_reader(args.bag)
         try:
@@ -185,7 +181,4 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         return 130
     finally:
-        rclpy.try_shutdown()  # ends the spinner's loop
-        spinner.join()
-        executor.shutdown()
-        node.destroy_node()
+        spinner.stop()

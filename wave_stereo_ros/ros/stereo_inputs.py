@@ -22,7 +22,7 @@ from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 
 from wave_stereo_ros.pipeline.errors import MESSAGE, InputError
 from wave_stereo_ros.pipeline.sync import StampGate, StampSynchronizer
-from wave_stereo_ros.pipeline.typestore import deserialize
+from wave_stereo_ros.pipeline.typestore import COMPRESSED_IMAGE, IMAGE, deserialize
 
 from .callback_guard import CallbackGuard
 
@@ -38,7 +38,7 @@ INPUTS = (
     ('right/camera_info', CameraInfo),
 )
 IMAGE_TRANSPORTS = ('raw', 'compressed')
-RAW_TAKEN = {Image: 'sensor_msgs/msg/Image', CompressedImage: 'sensor_msgs/msg/CompressedImage'}
+RAW_TAKEN = {Image: IMAGE, CompressedImage: COMPRESSED_IMAGE}
 """Input types taken as CDR bytes, with the rosbags type each is decoded as."""
 
 

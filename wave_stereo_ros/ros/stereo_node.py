@@ -2,7 +2,7 @@
 
 Threading: subscription callbacks only put the newest complete set into a one-item slot.
 An inference thread decodes it and runs the engine; an output thread builds and publishes
-the messages of the previous frame meanwhile (the depth image and the cloud on a helper
+the messages of the previous frame meanwhile (the depth plane and the cloud on a helper
 thread beside it), through a one-frame hand-over that makes the inference wait rather than
 pile results up. A set still waiting in the slot when a newer one arrives is dropped and
 counted, so latency stays bounded at any input rate. Messages are built by

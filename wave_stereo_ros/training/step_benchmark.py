@@ -18,7 +18,7 @@ import time
 import torch
 from torch.utils.data import default_collate
 
-from ..inference.backend_benchmark import cpu_name
+from ..machine import cpu_name
 from ..model import WaveStereo, WaveStereoConfig
 from .augment import AugmentConfig
 from .data import TrainingMixture, build_source
