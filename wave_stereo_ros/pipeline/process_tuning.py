@@ -51,6 +51,9 @@ def freeze_startup_objects() -> int:
 
 
 def tune_for_frame_pipeline() -> bool:
-    """Apply both settings above; return whether the allocator could be tuned."""
+    """Apply the allocator and OpenCV settings; return whether the allocator could be tuned.
+
+    The freeze comes later, from :func:`freeze_startup_objects`, once start-up is over.
+    """
     cv2.setNumThreads(1)
     return reuse_freed_memory()

@@ -73,9 +73,9 @@ def emit_frame_outputs(emit: Callable[[str, object], None], msg_header, result, 
     With a ``pool`` (``emit`` must then be thread-safe), the depth plane and the point cloud
     are built on it, and the cloud emitted, while this thread emits the disparity, depth,
     colour and confidence images. NumPy, OpenCV and the node's publishing release the
-    interpreter lock, so the two halves run on two cores; the cloud, the largest message,
-    is about half of the work by itself (720p: 2.3 ms to build, 2.7 ms to publish), so
-    its thread publishes nothing else.
+    interpreter lock, so the two halves run on two cores. The cloud, the largest message
+    (720p: 2.3 ms to build and 2.7 ms to publish, two fifths of the frame's output work),
+    has its thread to itself but for the depth plane it is built from.
     """
     disparity = thresholded_disparity(result, settings.confidence_threshold)
     search_range = outputs.DisparityRange(0.0, float(settings.max_disparity))
