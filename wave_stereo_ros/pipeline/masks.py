@@ -16,8 +16,6 @@ def in_range(values: np.ndarray, low: float, high: float, out=None) -> np.ndarra
 
     ``out``, if given, is a C-contiguous uint8 array of the shape of `values` to write it in.
     """
-    if out is None:
-        return cv2.inRange(values, float(low), float(high))
     return cv2.inRange(values, float(low), float(high), dst=out)
 
 
