@@ -317,14 +317,22 @@ class Harness:
         return stamp
 
     def frame(self, timeout=TIMEOUT, **kwargs):
-        """Send sets until one comes back (best-effort inputs may lose the first)."""
+        """Send sets until one comes back (best-effort inputs may lose the first).
+
+        It returns once the node has also counted the frame, which it does after the last
+        of the frame's outputs.
+        """
         deadline = time.monotonic() + timeout
+        processed = self.node._stats.processed
         while time.monotonic() < deadline:
             stamp = self.send(**kwargs)
             try:
-                return stamp, self.sink.wait_stamped('disparity', stamp, timeout=1.0)
+                disparity = self.sink.wait_stamped('disparity', stamp, timeout=1.0)
             except AssertionError:
                 continue
+            wait_until(lambda: self.node._stats.processed > processed,
+                       what='the node to count the frame')
+            return stamp, disparity
         raise AssertionError('no disparity came back')
 
     def set(self, **values):
@@ -641,8 +649,8 @@ def test_decimation_confidence_threshold_and_depth_limits(harness):
 
 
 def test_expensive_outputs_only_with_subscribers_or_when_enabled(harness, monkeypatch):
-    built = {'point_cloud': 0, 'depth_image': 0, 'color_image': 0, 'confidence_image': 0}
-    for name in built:
+    built = {'cloud plane': 0, 'colour plane': 0, 'depth_image': 0, 'confidence_image': 0}
+    for name in ('depth_image', 'confidence_image'):
         original = getattr(stereo_node.outputs, name)
 
         def counting(*args, _original=original, _name=name, **kwargs):
@@ -650,8 +658,15 @@ def test_expensive_outputs_only_with_subscribers_or_when_enabled(harness, monkey
             return _original(*args, **kwargs)
 
         monkeypatch.setattr(stereo_node.outputs, name, counting)
+
+    class CountingPlanes(stereo_node.outputs.FramePlanes):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            built['cloud plane'] += self.cloud is not None
+            built['colour plane'] += self.color is not None
+
+    monkeypatch.setattr(stereo_node.outputs, 'FramePlanes', CountingPlanes)
     stamp, _ = harness.frame()
-    # The disparity goes first; depth and cloud are built on the helper thread meanwhile.
     for topic in ('depth', 'points2'):
         harness.sink.wait_stamped(topic, stamp)
     assert all(count >= 1 for count in built.values()), built
@@ -666,7 +681,8 @@ def test_expensive_outputs_only_with_subscribers_or_when_enabled(harness, monkey
                what='the node to see the unsubscriptions')
     built.update({name: 0 for name in built})
     stamp, _ = harness.frame()
-    assert built == {'point_cloud': 0, 'depth_image': 0, 'color_image': 0, 'confidence_image': 0}
+    assert built == {'cloud plane': 0, 'colour plane': 0, 'depth_image': 0,
+                     'confidence_image': 0}
     time.sleep(0.3)
     assert harness.sink.stamped('depth/camera_info', stamp) is None  # only beside a depth
 
@@ -689,7 +705,7 @@ def test_expensive_outputs_only_with_subscribers_or_when_enabled(harness, monkey
     stamp, _ = harness.frame()
     time.sleep(0.3)
     assert harness.sink.stamped('points2', stamp) is None
-    assert built['point_cloud'] == 0
+    assert built['cloud plane'] == 0
     harness.set_ok(publish_point_cloud=True)
     stamp, _ = harness.frame()
     harness.sink.wait_stamped('points2', stamp)

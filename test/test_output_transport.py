@@ -33,9 +33,12 @@ def cloud_message(height, width, frame_id='left'):
     camera = StereoCamera(width=width, height=height, fx=100.0, fy=100.0, cx_left=width / 2,
                           cx_right=width / 2, cy=height / 2, baseline=0.1)
     disparity = rng.uniform(5.0, 50.0, (height, width)).astype(np.float32)
-    return outputs.point_cloud(outputs.header(5, 6, frame_id),
-                               outputs.frame_depth(disparity, camera), camera,
-                               rgb=rng.integers(0, 255, (height, width, 3), dtype=np.uint8))
+    planes = outputs.FramePlanes(disparity, outputs.DisparityRange(0.0, 64.0), camera,
+                                 point_cloud=True,
+                                 rgb=rng.integers(0, 255, (height, width, 3), dtype=np.uint8))
+    planes.build()
+    planes.build_cloud()
+    return planes.cloud_message(outputs.header(5, 6, frame_id))
 
 
 @pytest.fixture

@@ -28,6 +28,18 @@ def stereo_camera(cx_right=CX):
                                                                      tx=-FX * BASELINE))
 
 
+SEARCH = outputs.DisparityRange(0.0, 192.0)
+
+
+def built_planes(disparity, camera, search=SEARCH, **options):
+    """Every band of a frame's planes, built on this thread."""
+    planes = outputs.FramePlanes(disparity, search, camera, **options)
+    planes.build()
+    if planes.cloud is not None:
+        planes.build_cloud()
+    return planes
+
+
 class RawImage:
     """A duck-typed sensor_msgs/Image such as rclpy delivers (bytes-like data)."""
 
@@ -105,8 +117,8 @@ def test_back_projection_of_known_pixels_with_cx_offset():
     disparity = np.full((HEIGHT, WIDTH), np.nan, np.float32)
     disparity[140, 420] = 60.0  # raw; adjusted by the 10 px cx offset it is 50
     disparity[300, 100] = 35.0  # adjusted 25 -> Z = 2 m
-    cloud = outputs.point_cloud(outputs.header(0, 0, 'left_optical'),
-                                outputs.frame_depth(disparity, camera), camera)
+    cloud = built_planes(disparity, camera, point_cloud=True).cloud_message(
+        outputs.header(0, 0, 'left_optical'))
     points = np.frombuffer(cloud.data, np.float32).reshape(HEIGHT, WIDTH, 3)
     np.testing.assert_allclose(points[140, 420], [100 * 1.0 / FX, -100 * 1.0 / FY, 1.0],
                                rtol=1e-5)
@@ -123,8 +135,8 @@ def test_point_cloud_decimation_depth_limits_and_colour():
     disparity[:, :WIDTH // 2] = 10.0  # Z = 5 m on the left half
     rgb = np.zeros((HEIGHT, WIDTH, 3), np.uint8)
     rgb[...] = (0x12, 0x34, 0x56)
-    depth = outputs.frame_depth(disparity, camera, max_depth=3.0)
-    cloud = outputs.point_cloud(outputs.header(0, 0, 'f'), depth, camera, rgb=rgb, decimation=4)
+    cloud = built_planes(disparity, camera, point_cloud=True, rgb=rgb, decimation=4,
+                         max_depth=3.0).cloud_message(outputs.header(0, 0, 'f'))
     assert (cloud.height, cloud.width, cloud.point_step) == (HEIGHT // 4, WIDTH // 4, 16)
     assert [f.name for f in cloud.fields] == ['x', 'y', 'z', 'rgb']
     points = np.frombuffer(cloud.data, np.float32).reshape(HEIGHT // 4, WIDTH // 4, 4)
@@ -158,8 +170,8 @@ def test_messages_round_trip_through_cdr_and_rclpy():
     camera = stereo_camera()
     disparity = np.full((4, 6), 50.0, np.float32)
     small = StereoCamera(**{**camera.__dict__, 'width': 6, 'height': 4})
-    cloud = outputs.point_cloud(outputs.header(7, 8, 'cam'), outputs.frame_depth(disparity, small),
-                                small)
+    cloud = built_planes(disparity, small, point_cloud=True).cloud_message(
+        outputs.header(7, 8, 'cam'))
     raw = serialize(cloud)
     assert np.array_equal(deserialize(raw, 'sensor_msgs/msg/PointCloud2').data, cloud.data)
     received = serialization.deserialize_message(raw, PointCloud2)
@@ -297,13 +309,13 @@ def test_fast_serialisation_equals_rosbags_own(frame_id, height, width):
     rng = np.random.default_rng(height * width)
     disparity = rng.uniform(1.0, 80.0, (height, width)).astype(np.float32)
     msg_header = outputs.header(3, 4, frame_id)
-    depth = outputs.frame_depth(disparity, small)
-    built_in_place = [
-        outputs.disparity_image(msg_header, disparity, small, outputs.DisparityRange(0.0, 64.0)),
-        outputs.depth_image(msg_header, depth, '32FC1'),
-        outputs.point_cloud(msg_header, depth, small,
-                            rgb=rng.integers(0, 255, (height, width, 3), dtype=np.uint8)),
-        outputs.color_image(msg_header, disparity, outputs.DisparityRange(0.0, 64.0))]
+    planes = built_planes(disparity, small, outputs.DisparityRange(0.0, 64.0), color=True,
+                          point_cloud=True,
+                          rgb=rng.integers(0, 255, (height, width, 3), dtype=np.uint8))
+    depth = planes.depth
+    built_in_place = [planes.disparity_message(msg_header),
+                      outputs.depth_image(msg_header, depth, '32FC1'),
+                      planes.cloud_message(msg_header), planes.color_message(msg_header)]
     copied = [image_message(msg_header, rng.integers(0, 255, (height, width), dtype=np.uint8),
                             'mono8'),
               outputs.depth_image(msg_header, depth, '16UC1')]
@@ -368,8 +380,10 @@ def test_row_bands_cover_every_row_once_in_cache_sized_bands(rows, row_bytes):
     assert largest == 1 if row_bytes > BAND_BYTES else largest * row_bytes <= BAND_BYTES
 
 
-def test_outputs_built_in_bands_equal_the_whole_frame_at_once(monkeypatch):
-    """Band edges must not show: every builder gives the same bytes as one band would."""
+def test_planes_built_in_bands_and_on_two_threads_equal_the_whole_frame_at_once(monkeypatch):
+    """Band edges must not show, nor which thread built a band: the same bytes either way."""
+    from concurrent.futures import ThreadPoolExecutor
+
     from wave_stereo_ros.pipeline import row_bands
     height, width = 97, 131  # bands of 3 rows below, with a short last one
     camera = StereoCamera(**{**stereo_camera(cx_right=CX - 7.0).__dict__, 'width': width,
@@ -378,22 +392,58 @@ def test_outputs_built_in_bands_equal_the_whole_frame_at_once(monkeypatch):
     disparity = rng.uniform(-20.0, 260.0, (height, width)).astype(np.float32)
     disparity[rng.random((height, width)) < 0.2] = np.nan
     rgb = rng.integers(0, 256, (height, width, 3), dtype=np.uint8)
-    header, search = outputs.header(1, 2, 'left_optical'), outputs.DisparityRange(0.0, 192.0)
+    header = outputs.header(1, 2, 'left_optical')
 
-    def build():
-        disparity_msg = outputs.disparity_image(header, disparity, camera, search)
-        depth = outputs.frame_depth(disparity, camera, min_depth=0.3, max_depth=4.0)
-        clouds = [outputs.point_cloud(header, depth, camera, rgb=colour, decimation=decimation)
-                  for colour in (rgb, None) for decimation in (1, 3)]
-        return ([disparity_msg.image.data.tobytes(), disparity_msg.valid_window, depth.tobytes(),
-                 outputs.color_image(header, disparity, search).data.tobytes()]
-                + [np.asarray(cloud.data).tobytes() for cloud in clouds])
+    def build(pool=None):
+        built = []
+        for colour in (rgb, None):
+            for decimation in (1, 3):
+                planes = outputs.FramePlanes(
+                    disparity, SEARCH, camera, depth=True, color=True, point_cloud=True,
+                    rgb=colour, decimation=decimation, min_depth=0.3, max_depth=4.0)
+                planes.build(pool)
+                planes.build_cloud()
+                message = planes.disparity_message(header)
+                built += [message.image.data.tobytes(), message.valid_window,
+                          planes.depth.tobytes(), planes.color.tobytes(),
+                          np.asarray(planes.cloud_message(header).data).tobytes()]
+        return built
 
     monkeypatch.setattr(row_bands, 'BAND_BYTES', 3 * width * 4)
     assert len(row_bands.row_bands(height, width * 4)) == 33
     in_bands = build()
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        assert build(pool) == in_bands
     monkeypatch.setattr(row_bands, 'BAND_BYTES', 10**9)
     assert build() == in_bands
+
+
+def test_depth_cloud_and_colour_share_the_disparity_images_validity():
+    """Invalid in the DisparityImage (outside the search range, or NaN) is invalid everywhere.
+
+    Depth and cloud points also drop d' <= 0 and depths outside the limits.
+    """
+    camera = stereo_camera(cx_right=CX - 4.0)  # d' = d − 4
+    disparity = np.full((HEIGHT, WIDTH), 54.0, np.float32)  # d' 50: Z = 1 m
+    disparity[0, :10] = 200.0  # beyond max_disparity 192 (Z would be 0.26 m)
+    disparity[1, :10] = -1.0  # below min_disparity 0
+    disparity[2, :10] = np.nan
+    disparity[3, :10] = 2.0  # a valid disparity whose d' is −2: no depth
+    disparity[4, :10] = 14.0  # d' 10: Z = 5 m, beyond max_depth
+    planes = built_planes(disparity, camera, depth=True, color=True, point_cloud=True,
+                          max_depth=3.0)
+    image = planes.disparity_message(outputs.header(0, 0, 'f')).image.data.view(
+        np.float32).reshape(HEIGHT, WIDTH)
+    valid = image >= planes.min_disparity
+    assert not valid[:3, :10].any() and valid[3:].all() and valid[:, 10:].all()
+    assert (image[:3, :10] == planes.min_disparity - 1.0).all()
+    depth_valid = np.isfinite(planes.depth)
+    assert not depth_valid[:5, :10].any() and depth_valid[5:].all()
+    np.testing.assert_allclose(planes.depth[depth_valid], 1.0, rtol=1e-6)
+    points = planes.cloud.reshape(HEIGHT, WIDTH, 3)
+    np.testing.assert_array_equal(np.isfinite(points).all(axis=2), depth_valid)
+    black = (planes.color == 0).all(axis=2)
+    np.testing.assert_array_equal(black, ~valid)
 
 
 def test_freezing_start_up_objects_keeps_collecting_later_garbage():

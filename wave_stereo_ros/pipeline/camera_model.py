@@ -11,6 +11,7 @@ the field and camera named, so no output can carry a non-finite f, T or disparit
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 from .errors import CALIBRATION, IMAGE_SIZE, InputError
@@ -122,11 +123,13 @@ class StereoCamera:
         return self.cx_left - self.cx_right
 
     def depth_from_disparity(self, adjusted_disparity: np.ndarray, min_depth: float = 0.0,
-                             max_depth: float = float('inf'), out=None) -> np.ndarray:
+                             max_depth: float = float('inf'), out=None,
+                             valid=None) -> np.ndarray:
         """Depth z = fx·T/d' of every pixel, float32, in the baseline's unit (into `out`).
 
-        A pixel with a non-positive or non-finite disparity, or a depth that is infinite or
-        outside [min_depth, max_depth], is NaN.
+        A pixel with a non-positive or non-finite disparity, a depth that is infinite or
+        outside [min_depth, max_depth], or a 0 in the uint8 mask `valid` (if given: the
+        disparity's own validity), is NaN.
         """
         with np.errstate(divide='ignore', invalid='ignore', over='ignore'):
             depth = np.divide(np.float32(self.fx * self.baseline), adjusted_disparity,
@@ -134,9 +137,11 @@ class StereoCamera:
         # fx·T > 0, so a positive disparity is a positive depth: the smallest positive float32
         # bound drops d' <= 0, and the largest the infinite depth of a tiny disparity.
         finite = np.finfo(np.float32)
-        valid = in_range(depth, max(min_depth, float(finite.tiny)),
-                         min(max_depth, float(finite.max)))
-        return fill_invalid(depth, valid, np.nan)
+        depth_valid = in_range(depth, max(min_depth, float(finite.tiny)),
+                               min(max_depth, float(finite.max)))
+        if valid is not None:
+            cv2.bitwise_and(depth_valid, valid, dst=depth_valid)
+        return fill_invalid(depth, depth_valid, np.nan)
 
     def rays(self, shape, stride: int = 1):
         """Return x/z per column and y/z per row, float32, of every stride-th pixel.

@@ -2,7 +2,7 @@
 
 NumPy needs two comparisons and an ``&`` for a range test, and ``copyto(where=)`` for a
 masked fill, which at 1280×720 took 0.54 and 1.43 ms against OpenCV's 0.45 and 0.56 ms
-(Xeon, one thread); a frame's outputs do three of each.
+(Xeon, one thread); a frame's outputs do two of each.
 """
 
 import functools
@@ -32,6 +32,11 @@ def _constant(shape, dtype: str, value_bytes: bytes) -> np.ndarray:
 
 def fill_invalid(image: np.ndarray, valid: np.ndarray, value) -> np.ndarray:
     """Set `image` to `value` where the uint8 mask `valid` is 0, in place; return it."""
+    return fill_where(image, cv2.bitwise_not(valid), value)
+
+
+def fill_where(image: np.ndarray, mask: np.ndarray, value) -> np.ndarray:
+    """Set `image` to `value` where the uint8 mask `mask` is non-zero, in place; return it."""
     value_bytes = np.asarray(value, image.dtype).tobytes()
     constant = _constant(image.shape, image.dtype.str, value_bytes)
-    return cv2.copyTo(constant, cv2.bitwise_not(valid), image)
+    return cv2.copyTo(constant, mask, image)

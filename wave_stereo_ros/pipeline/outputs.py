@@ -6,6 +6,7 @@ stereo_image_proc does, so that Z = f·T/d' holds for consumers; min_disparity,
 max_disparity and the invalid value are in the same d' units.
 """
 
+from concurrent.futures import Executor
 from dataclasses import dataclass
 
 import cv2
@@ -13,7 +14,7 @@ import numpy as np
 
 from .camera_model import StereoCamera
 from .image_codec import image_message
-from .masks import fill_invalid, in_range
+from .masks import fill_where, in_range
 from .row_bands import row_bands
 from .typestore import CAMERA_INFO, INFERENCE_INFO, message_class, payload_array
 
@@ -45,11 +46,6 @@ class DisparityRange:
     maximum: float
 
 
-def adjusted_disparity(disparity: np.ndarray, camera: StereoCamera, out=None) -> np.ndarray:
-    """Raw disparity to the published d' = d − (cx_left − cx_right)."""
-    return np.subtract(disparity, np.float32(camera.cx_offset), out=out, dtype=np.float32)
-
-
 def valid_window(valid: np.ndarray):
     """Bounding box of a uint8 validity mask's non-zero pixels as a RegionOfInterest.
 
@@ -60,87 +56,11 @@ def valid_window(valid: np.ndarray):
         x_offset=x, y_offset=y, height=height, width=width, do_rectify=False)
 
 
-def disparity_image(msg_header, disparity: np.ndarray, camera: StereoCamera,
-                    search_range: DisparityRange):
-    """Build the stereo_msgs/DisparityImage for raw disparity `disparity` (NaN = invalid).
-
-    Pixels outside the search range count as invalid too; invalid pixels are written as
-    min_disparity − 1, below the valid range, as the message definition asks.
-    """
-    image = payload_array(disparity.shape, np.float32)
-    valid = np.empty(disparity.shape, np.uint8)
-    min_disparity = search_range.minimum - camera.cx_offset
-    max_disparity = search_range.maximum - camera.cx_offset
-    invalid = np.float32(min_disparity - 1.0)
-    for band in _bands(disparity):
-        adjusted_disparity(disparity[band], camera, out=image[band])
-        in_range(image[band], min_disparity, max_disparity, out=valid[band])
-        fill_invalid(image[band], valid[band], invalid)
-    window = valid_window(valid)
-    return message_class('stereo_msgs/msg/DisparityImage')(
-        header=msg_header, image=image_message(msg_header, image, '32FC1'),
-        f=camera.fx, t=camera.baseline, valid_window=window,
-        min_disparity=float(min_disparity), max_disparity=float(max_disparity),
-        delta_d=DELTA_D)
-
-
-def _bands(plane: np.ndarray) -> list:
-    """Row bands of a float32 plane's shape (see row_bands)."""
-    return row_bands(plane.shape[0], plane.shape[1] * 4)
-
-
 def _point_fields(with_color: bool):
     field = message_class('sensor_msgs/msg/PointField')
     names = ('x', 'y', 'z', 'rgb') if with_color else ('x', 'y', 'z')
     return [field(name=name, offset=4 * index, datatype=field.FLOAT32, count=1)
             for index, name in enumerate(names)]
-
-
-def frame_depth(disparity: np.ndarray, camera: StereoCamera, *, min_depth: float = 0.0,
-                max_depth: float = float('inf')) -> np.ndarray:
-    """Return the left view's depth z = f·T/d' for raw disparity, NaN where invalid.
-
-    A pixel whose disparity is invalid or whose depth is outside [min_depth, max_depth] is
-    NaN. The depth image and the point cloud share it, so a frame computes it once.
-    """
-    depth = payload_array(disparity.shape, np.float32)
-    for band in _bands(disparity):
-        camera.depth_from_disparity(adjusted_disparity(disparity[band], camera), min_depth,
-                                    max_depth, out=depth[band])
-    return depth
-
-
-def point_cloud(msg_header, depth: np.ndarray, camera: StereoCamera, *,
-                rgb: np.ndarray | None = None, decimation: int = 1):
-    """Build an organised sensor_msgs/PointCloud2 in the left optical frame.
-
-    `depth` is :func:`frame_depth`. The cloud is (H/decimation)×(W/decimation), x right,
-    y down, z forward, in metres if the baseline is; its invalid points are NaN, so is_dense
-    is false. With `rgb` (the left H×W×3 uint8 image) each point gets a packed float32
-    0x00RRGGBB colour.
-    """
-    z = depth[::decimation, ::decimation]
-    x_per_z, y_per_z = camera.rays(z.shape, decimation)
-    if rgb is not None:
-        rgb = rgb[::decimation, ::decimation]
-    # Built where serialized_view() frames it in place.
-    cloud = payload_array((*z.shape, 3 if rgb is None else 4), np.float32)
-    for band in _bands(z):
-        z_band = z[band]
-        planes = [z_band * x_per_z[None, :], z_band * y_per_z[band, None], z_band]
-        if rgb is not None:
-            # The packed float 0x00RRGGBB is, as little-endian bytes, B, G, R, 0.
-            bgr0 = cv2.cvtColor(np.ascontiguousarray(rgb[band]),
-                                cv2.COLOR_RGB2BGRA).view(np.uint32)[..., 0]
-            np.bitwise_and(bgr0, np.uint32(0x00FFFFFF), out=bgr0)
-            planes.append(bgr0.view(np.float32))
-        cv2.merge(planes, dst=cloud[band])  # interleaves x, y, z(, rgb) in one pass
-    rows, cols = cloud.shape[:2]
-    point_step = 4 * cloud.shape[2]
-    return message_class('sensor_msgs/msg/PointCloud2')(
-        header=msg_header, height=rows, width=cols, fields=_point_fields(rgb is not None),
-        is_bigendian=False, point_step=point_step, row_step=point_step * cols,
-        data=cloud.reshape(-1).view(np.uint8), is_dense=False)
 
 
 def _turbo_rgb_with_black_top():
@@ -156,18 +76,156 @@ INVALID_COLOUR_INDEX = 255
 _COLOUR_TABLE = _turbo_rgb_with_black_top()
 
 
+class FramePlanes:
+    """The pixels of one frame's disparity, depth, colour and cloud, built band by band.
+
+    :meth:`build` reads each band of rows (pipeline/row_bands.py) of the raw disparity once
+    and writes the band's d', depth and colour while it is in the core's cache: the depth
+    from the band's d' and its range test, the colour from its d'. Built output by output,
+    each read the disparity again and repeated the subtraction and the range test. Given a
+    pool, it builds the bands on two threads (NumPy and OpenCV release the interpreter
+    lock). :meth:`build_cloud` then makes the cloud from the depth.
+
+    The planes share one validity. A pixel is valid where its raw disparity lies in the
+    search range; its depth and cloud point also need d' > 0 and a depth within
+    [min_depth, max_depth], and are NaN otherwise. In the DisparityImage an invalid pixel is
+    min_disparity − 1, below the valid range, as the message definition asks; in the colour
+    image (turbo, near = warm) it is black.
+
+    Without a `camera` only the disparity's validity and colour are built, with no cx offset
+    (raw disparity, as evaluation pictures want); depth and cloud need one.
+    The planes lie where serialized_view() frames them in place (typestore.payload_array).
+    """
+
+    def __init__(self, disparity: np.ndarray, search_range: DisparityRange,
+                 camera: StereoCamera | None = None, *, depth: bool = False,
+                 color: bool = False, point_cloud: bool = False,
+                 rgb: np.ndarray | None = None, decimation: int = 1, min_depth: float = 0.0,
+                 max_depth: float = float('inf')):
+        if camera is None and (depth or point_cloud):
+            raise ValueError('depth and point cloud need the stereo camera')
+        self.camera = camera
+        self._raw = disparity
+        cx_offset = camera.cx_offset if camera is not None else 0.0
+        self._cx_offset = np.float32(cx_offset)
+        self.min_disparity = search_range.minimum - cx_offset
+        self.max_disparity = search_range.maximum - cx_offset
+        self._colour_scale = (INVALID_COLOUR_INDEX - 1) / max(
+            search_range.maximum - search_range.minimum, 1e-6)
+        self._depth_limits = (min_depth, max_depth)
+        shape = disparity.shape
+        self.image = payload_array(shape, np.float32)
+        self.valid = np.empty(shape, np.uint8)
+        self.depth = payload_array(shape, np.float32) if depth or point_cloud else None
+        self.color = payload_array((*shape, 3), np.uint8) if color else None
+        self.cloud = None
+        if point_cloud:
+            # An organised cloud of every decimation-th row and column.
+            rows, cols = (-(-size // decimation) for size in shape)
+            self._rays = camera.rays((rows, cols), decimation)
+            self._rgb = rgb
+            self._decimation = decimation
+            self.cloud = payload_array((rows, cols, 3 if rgb is None else 4), np.float32)
+
+    def _bands(self) -> list:
+        """Row bands of the frame (see row_bands)."""
+        return row_bands(self._raw.shape[0], self._raw.shape[1] * 4)
+
+    def build(self, pool: Executor | None = None) -> None:
+        """Build the disparity, depth and colour planes; with a `pool`, on two threads.
+
+        The pool's thread builds every other band while this one builds the rest.
+        """
+        bands = self._bands()
+        if pool is None:
+            self._build_bands(bands)
+            return
+        other_bands = pool.submit(self._build_bands, bands[1::2])
+        self._build_bands(bands[::2])
+        other_bands.result()
+
+    def _build_bands(self, bands) -> None:
+        for band in bands:
+            image = np.subtract(self._raw[band], self._cx_offset, out=self.image[band])
+            valid = in_range(image, self.min_disparity, self.max_disparity,
+                             out=self.valid[band])
+            invalid = cv2.bitwise_not(valid)
+            fill_where(image, invalid, np.float32(self.min_disparity - 1.0))
+            if self.depth is not None:
+                # Invalid pixels hold min_disparity − 1 now; `valid` makes their depth NaN.
+                self.camera.depth_from_disparity(image, *self._depth_limits,
+                                                 out=self.depth[band], valid=valid)
+            if self.color is not None:
+                # Rounds and saturates to uint8 (valid d' >= min_disparity, so the absolute
+                # value is moot); OR with 255 makes invalid pixels INVALID_COLOUR_INDEX.
+                index = cv2.convertScaleAbs(image, alpha=self._colour_scale,
+                                            beta=-self.min_disparity * self._colour_scale)
+                cv2.bitwise_or(index, invalid, dst=index)
+                cv2.applyColorMap(index, _COLOUR_TABLE, dst=self.color[band])
+
+    def build_cloud(self) -> None:
+        """Build the cloud's points from the depth, which :meth:`build` must have finished."""
+        for band in self._bands():
+            self._build_cloud_rows(band)
+
+    def _build_cloud_rows(self, band: slice) -> None:
+        """Write the cloud points of the decimated rows that fall in `band`."""
+        step = self._decimation
+        first = -(-band.start // step) * step
+        if first >= band.stop:
+            return
+        rows = slice(first // step, -(-band.stop // step))
+        z = self.depth[first:band.stop:step, ::step]
+        x_per_z, y_per_z = self._rays
+        planes = [z * x_per_z[None, :], z * y_per_z[rows, None], z]
+        if self._rgb is not None:
+            # The packed float 0x00RRGGBB is, as little-endian bytes, B, G, R, 0.
+            rgb = np.ascontiguousarray(self._rgb[first:band.stop:step, ::step])
+            bgr0 = cv2.cvtColor(rgb, cv2.COLOR_RGB2BGRA).view(np.uint32)[..., 0]
+            np.bitwise_and(bgr0, np.uint32(0x00FFFFFF), out=bgr0)
+            planes.append(bgr0.view(np.float32))
+        cv2.merge(planes, dst=self.cloud[rows])  # interleaves x, y, z(, rgb) in one pass
+
+    def disparity_message(self, msg_header):
+        """Return the stereo_msgs/DisparityImage of d' (it needs the camera: f and T)."""
+        return message_class('stereo_msgs/msg/DisparityImage')(
+            header=msg_header, image=image_message(msg_header, self.image, '32FC1'),
+            f=self.camera.fx, t=self.camera.baseline, valid_window=valid_window(self.valid),
+            min_disparity=float(self.min_disparity), max_disparity=float(self.max_disparity),
+            delta_d=DELTA_D)
+
+    def cloud_message(self, msg_header):
+        """Return the organised sensor_msgs/PointCloud2 in the left optical frame.
+
+        x right, y down, z forward, in metres if the baseline is; invalid points are NaN, so
+        is_dense is false. With `rgb` (the left H×W×3 uint8 image) each point has a packed
+        float32 0x00RRGGBB colour.
+        """
+        rows, cols, channels = self.cloud.shape
+        point_step = 4 * channels
+        return message_class('sensor_msgs/msg/PointCloud2')(
+            header=msg_header, height=rows, width=cols, fields=_point_fields(channels == 4),
+            is_bigendian=False, point_step=point_step, row_step=point_step * cols,
+            data=self.cloud.reshape(-1).view(np.uint8), is_dense=False)
+
+    def color_message(self, msg_header):
+        """Return the colourised disparity as an rgb8 image for rqt/rviz."""
+        return image_message(msg_header, self.color, 'rgb8')
+
+
+def disparity_image(msg_header, disparity: np.ndarray, camera: StereoCamera,
+                    search_range: DisparityRange):
+    """Build the stereo_msgs/DisparityImage alone for raw disparity (NaN = invalid)."""
+    planes = FramePlanes(disparity, search_range, camera)
+    planes.build()
+    return planes.disparity_message(msg_header)
+
+
 def color_image(msg_header, disparity: np.ndarray, search_range: DisparityRange):
-    """Colourise raw disparity (turbo, near = warm) as rgb8 for rqt/rviz; invalid is black."""
-    low, high = search_range.minimum, search_range.maximum
-    scale = (INVALID_COLOUR_INDEX - 1) / max(high - low, 1e-6)
-    rgb = payload_array((*disparity.shape, 3), np.uint8)
-    for band in _bands(disparity):
-        # Rounds and saturates to uint8; valid values are >= low, so the absolute value is moot.
-        index = cv2.convertScaleAbs(disparity[band], alpha=scale, beta=-low * scale)
-        # Invalid pixels: OR with 255 is INVALID_COLOUR_INDEX.
-        cv2.bitwise_or(index, cv2.bitwise_not(in_range(disparity[band], low, high)), dst=index)
-        cv2.applyColorMap(index, _COLOUR_TABLE, dst=rgb[band])
-    return image_message(msg_header, rgb, 'rgb8')
+    """Colourise raw disparity alone (turbo, near = warm) as rgb8; invalid is black."""
+    planes = FramePlanes(disparity, search_range, color=True)
+    planes.build()
+    return planes.color_message(msg_header)
 
 
 def confidence_image(msg_header, confidence: np.ndarray):

@@ -70,56 +70,46 @@ def emit_frame_outputs(emit: Callable[[str, object], None], msg_header, result, 
     inference_info goes last, because it reports the total time since ``started`` (a
     time.perf_counter() value).
 
-    With a ``pool`` (``emit`` must then be thread-safe), the depth plane and the point cloud
-    are built on it, and the cloud emitted, while this thread emits the disparity, depth,
-    colour and confidence images. NumPy, OpenCV and the node's publishing release the
-    interpreter lock, so the two halves run on two cores. The cloud, the largest message
-    (720p: 2.3 ms to build and 2.7 ms to publish, two fifths of the frame's output work),
-    has its thread to itself but for the depth plane it is built from.
+    With a ``pool`` (``emit`` must then be thread-safe), its thread builds every other band
+    of the disparity, depth and colour planes (outputs.FramePlanes) while this one builds
+    the rest; then it builds and emits the cloud while this thread emits the disparity,
+    depth, colour and confidence images. NumPy, OpenCV and the node's publishing release
+    the interpreter lock, so the halves run on two cores. The cloud, the largest message
+    (720p: 14.7 MB, 2–3.5 ms to build), has its thread to itself.
     """
-    disparity = thresholded_disparity(result, settings.confidence_threshold)
-    search_range = outputs.DisparityRange(0.0, float(settings.max_disparity))
+    planes = outputs.FramePlanes(
+        thresholded_disparity(result, settings.confidence_threshold),
+        outputs.DisparityRange(0.0, float(settings.max_disparity)), camera,
+        depth=settings.depth, color=settings.color, point_cloud=settings.point_cloud,
+        rgb=left_rgb if settings.point_cloud_color else None, decimation=settings.decimation,
+        min_depth=settings.min_depth, max_depth=settings.max_depth)
+    planes.build(pool)
     disparity_emitted = threading.Event()
 
-    def depth_plane():
-        return outputs.frame_depth(disparity, camera, min_depth=settings.min_depth,
-                                   max_depth=settings.max_depth)
-
-    def emit_depth(depth) -> None:
-        emit('depth', outputs.depth_image(msg_header, depth, settings.depth_encoding))
-        emit('depth/camera_info', outputs.camera_info_copy(msg_header, left_info))
-
-    def emit_cloud(depth) -> float:
-        """Emit the cloud once the disparity is out; return the cloud's milliseconds."""
+    def emit_cloud() -> float:
+        """Build the cloud and emit it once the disparity is out; return its milliseconds."""
         cloud_started = time.perf_counter()
-        cloud = outputs.point_cloud(
-            msg_header, depth, camera, rgb=left_rgb if settings.point_cloud_color else None,
-            decimation=settings.decimation)
+        planes.build_cloud()
+        message = planes.cloud_message(msg_header)
         disparity_emitted.wait()
-        emit('points2', cloud)
+        emit('points2', message)
         return (time.perf_counter() - cloud_started) * 1e3
 
-    geometry = settings.depth or settings.point_cloud
-    depth = cloud = None  # futures on the pool
-    if pool is not None and geometry:
-        depth = pool.submit(depth_plane)
-        if settings.point_cloud:
-            cloud = pool.submit(lambda: emit_cloud(depth.result()))
+    cloud = None  # a future on the pool
+    if pool is not None and settings.point_cloud:
+        cloud = pool.submit(emit_cloud)
     try:
-        emit('disparity', outputs.disparity_image(msg_header, disparity, camera, search_range))
+        emit('disparity', planes.disparity_message(msg_header))
     finally:  # a failed disparity must not leave the cloud waiting
         disparity_emitted.set()
+    if settings.depth:
+        emit('depth', outputs.depth_image(msg_header, planes.depth, settings.depth_encoding))
+        emit('depth/camera_info', outputs.camera_info_copy(msg_header, left_info))
     point_cloud_ms = 0.0
-    if pool is None and geometry:
-        plane = depth_plane()
-        if settings.depth:
-            emit_depth(plane)
-        if settings.point_cloud:
-            point_cloud_ms = emit_cloud(plane)
-    elif settings.depth:
-        emit_depth(depth.result())
+    if cloud is None and settings.point_cloud:
+        point_cloud_ms = emit_cloud()
     if settings.color:
-        emit('disparity/color', outputs.color_image(msg_header, disparity, search_range))
+        emit('disparity/color', planes.color_message(msg_header))
     if settings.confidence:
         emit('confidence', outputs.confidence_image(msg_header, result.confidence))
     if cloud is not None:
