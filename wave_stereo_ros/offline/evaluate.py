@@ -34,7 +34,7 @@ from tqdm import tqdm
 
 from ..pipeline.bagio import BagError, deserialize, open_reader, read_messages, topic_connections
 from ..pipeline.sync import stamp_nanoseconds
-from ..pipeline.typestore import IMAGE
+from ..pipeline.typestore import DISPARITY_IMAGE, IMAGE
 from .bundled_sample import add_sample_arguments, compare_on_bundled_sample
 from .dataset_to_bag import GT_DISPARITY, GT_NONOCC, GT_SCENE, LEFT_INFO, RIGHT_INFO
 from .datasets import FORMATS, DatasetError, find_scenes
@@ -47,7 +47,6 @@ from .visualize import (
     write_figure,
 )
 
-DISPARITY_IMAGE = "stereo_msgs/msg/DisparityImage"
 METRIC_KEYS = ("epe", "bad1", "bad2", "bad3", "d1", "density")
 
 

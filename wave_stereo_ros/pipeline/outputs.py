@@ -16,7 +16,14 @@ from .camera_model import StereoCamera
 from .image_codec import image_message
 from .masks import fill_where, in_range
 from .row_bands import row_bands
-from .typestore import CAMERA_INFO, INFERENCE_INFO, message_class, payload_array
+from .typestore import (
+    CAMERA_INFO,
+    DISPARITY_IMAGE,
+    INFERENCE_INFO,
+    POINT_CLOUD2,
+    message_class,
+    payload_array,
+)
 
 DELTA_D = 1.0 / 16.0
 """Disparity step reported in DisparityImage.delta_d.
@@ -188,7 +195,7 @@ class FramePlanes:
 
     def disparity_message(self, msg_header):
         """Return the stereo_msgs/DisparityImage of d' (it needs the camera: f and T)."""
-        return message_class('stereo_msgs/msg/DisparityImage')(
+        return message_class(DISPARITY_IMAGE)(
             header=msg_header, image=image_message(msg_header, self.image, '32FC1'),
             f=self.camera.fx, t=self.camera.baseline, valid_window=valid_window(self.valid),
             min_disparity=float(self.min_disparity), max_disparity=float(self.max_disparity),
@@ -203,7 +210,7 @@ class FramePlanes:
         """
         rows, cols, channels = self.cloud.shape
         point_step = 4 * channels
-        return message_class('sensor_msgs/msg/PointCloud2')(
+        return message_class(POINT_CLOUD2)(
             header=msg_header, height=rows, width=cols, fields=_point_fields(channels == 4),
             is_bigendian=False, point_step=point_step, row_step=point_step * cols,
             data=self.cloud.reshape(-1).view(np.uint8), is_dense=False)

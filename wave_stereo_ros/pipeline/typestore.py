@@ -18,6 +18,8 @@ INFERENCE_INFO = f'{PACKAGE}/msg/StereoInferenceInfo'
 IMAGE = 'sensor_msgs/msg/Image'
 COMPRESSED_IMAGE = 'sensor_msgs/msg/CompressedImage'
 CAMERA_INFO = 'sensor_msgs/msg/CameraInfo'
+POINT_CLOUD2 = 'sensor_msgs/msg/PointCloud2'
+DISPARITY_IMAGE = 'stereo_msgs/msg/DisparityImage'
 
 
 def _message_definition(name: str) -> str:
@@ -38,8 +40,7 @@ def message_class(typename: str):
     return typestore().types[typename]
 
 
-PAYLOAD_HOLDERS = {IMAGE: None, 'sensor_msgs/msg/PointCloud2': None,
-                   'stereo_msgs/msg/DisparityImage': 'image'}
+PAYLOAD_HOLDERS = {IMAGE: None, POINT_CLOUD2: None, DISPARITY_IMAGE: 'image'}
 """Types whose uint8 ``data`` is the bulk of the message: None holds it itself, else the field."""
 
 

@@ -52,7 +52,7 @@ from wave_stereo_ros.machine import cpu_name
 from wave_stereo_ros.msg import StereoInferenceInfo
 from wave_stereo_ros.pipeline.process_tuning import reuse_freed_memory
 from wave_stereo_ros.pipeline.sync import stamp_nanoseconds
-from wave_stereo_ros.pipeline.typestore import deserialize
+from wave_stereo_ros.pipeline.typestore import DISPARITY_IMAGE, deserialize
 from wave_stereo_ros.settings import ENGINE, add_arguments, chosen
 
 from .dds_profile import use_large_data_profile
@@ -225,7 +225,7 @@ def _measure(client, options, node_process) -> None:
     def on_disparity(raw):
         arrived = time.perf_counter()
         with done:
-            arrivals[stamp_nanoseconds(deserialize(raw, 'stereo_msgs/msg/DisparityImage'))] = (
+            arrivals[stamp_nanoseconds(deserialize(raw, DISPARITY_IMAGE))] = (
                 arrived)
 
     def on_info(msg):

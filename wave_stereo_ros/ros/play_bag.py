@@ -26,6 +26,7 @@ from wave_stereo_ros.pipeline.bagio import (
     read_messages,
 )
 from wave_stereo_ros.pipeline.sync import stamp_nanoseconds
+from wave_stereo_ros.pipeline.typestore import DISPARITY_IMAGE
 
 from .executor import BackgroundSpinner
 
@@ -156,7 +157,7 @@ def main(argv=None) -> int:
         reader = open_reader(args.bag)
         try:
             player = Player(node, reader, args.topics,
-                            (args.expect, 'stereo_msgs/msg/DisparityImage') if args.expect
+                            (args.expect, DISPARITY_IMAGE) if args.expect
                             else None)
             left_topic = args.left_topic or image_topic(player.publishers, STEREO_INPUTS[0])
             player.wait_for_peers(STEREO_INPUTS + (left_topic,), args.wait_subscribers)
