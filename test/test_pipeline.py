@@ -446,6 +446,18 @@ def test_depth_cloud_and_colour_share_the_disparity_images_validity():
     np.testing.assert_array_equal(black, ~valid)
 
 
+def test_codecs_are_generated_when_prepared_not_on_first_use():
+    import subprocess
+    import sys
+    script = (
+        'from wave_stereo_ros.pipeline import typestore as t\n'
+        'assert t.POINT_CLOUD2 not in t.typestore().cache\n'
+        't.prepare_codecs([t.POINT_CLOUD2, t.DISPARITY_IMAGE])\n'
+        'assert {t.POINT_CLOUD2, t.DISPARITY_IMAGE, t.IMAGE} <= set(t.typestore().cache)\n'
+        'assert t.CAMERA_INFO not in t.typestore().cache\n')
+    subprocess.run([sys.executable, '-c', script], check=True)
+
+
 def test_freezing_start_up_objects_keeps_collecting_later_garbage():
     import subprocess
     import sys

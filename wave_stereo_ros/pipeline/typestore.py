@@ -35,6 +35,17 @@ def typestore():
     return store
 
 
+def prepare_codecs(typenames) -> None:
+    """Generate the CDR (de)serialisers of these message types now instead of on first use.
+
+    rosbags generates a type's code when it is first (de)serialised: 6–11 ms each for the
+    DisparityImage and PointCloud2, which a node's first frame would wait for.
+    """
+    store = typestore()
+    for typename in typenames:
+        store.get_msgdef(typename)
+
+
 def message_class(typename: str):
     """Return the rosbags dataclass for a ROS type name such as 'sensor_msgs/msg/Image'."""
     return typestore().types[typename]

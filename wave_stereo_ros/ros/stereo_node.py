@@ -52,7 +52,15 @@ from wave_stereo_ros.pipeline.stereo_set import (
     decode_stereo_set,
     emit_frame_outputs,
 )
-from wave_stereo_ros.pipeline.typestore import serialized_view
+from wave_stereo_ros.pipeline.typestore import (
+    CAMERA_INFO,
+    DISPARITY_IMAGE,
+    IMAGE,
+    INFERENCE_INFO,
+    POINT_CLOUD2,
+    prepare_codecs,
+    serialized_view,
+)
 
 from .callback_guard import CallbackGuard
 from .dds_profile import (
@@ -73,7 +81,7 @@ from .parameters import (
     engine_arguments,
 )
 from .serialized_publish import serialized_publisher
-from .stereo_inputs import INPUTS, StereoInputs
+from .stereo_inputs import INPUTS, RAW_TAKEN, StereoInputs
 
 ERROR_LOG_PERIOD_S = 5.0
 """One kind of skip reason is logged at most once per period; diagnostics count every skip."""
@@ -143,6 +151,9 @@ class StereoNode(Node):
                 ('depth/camera_info', self._depth_info_pub), ('points2', self._cloud_pub),
                 ('disparity/color', self._color_pub), ('confidence', self._confidence_pub),
                 ('inference_info', self._info_pub))}
+        # The outputs' types, as serialised by the pipeline, and the raw-taken inputs'.
+        prepare_codecs({DISPARITY_IMAGE, IMAGE, CAMERA_INFO, POINT_CLOUD2, INFERENCE_INFO,
+                        *RAW_TAKEN.values()})
 
         self._inputs = self._subscribe(settings)
         self.add_on_set_parameters_callback(self._guard.wrap(
