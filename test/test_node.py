@@ -649,21 +649,21 @@ def test_decimation_confidence_threshold_and_depth_limits(harness):
 
 
 def test_expensive_outputs_only_with_subscribers_or_when_enabled(harness, monkeypatch):
-    built = {'cloud plane': 0, 'colour plane': 0, 'depth_image': 0, 'confidence_image': 0}
-    for name in ('depth_image', 'confidence_image'):
-        original = getattr(stereo_node.outputs, name)
+    built = {'cloud plane': 0, 'colour plane': 0, 'confidence plane': 0, 'depth_image': 0}
+    original_depth_image = stereo_node.outputs.depth_image
 
-        def counting(*args, _original=original, _name=name, **kwargs):
-            built[_name] += 1
-            return _original(*args, **kwargs)
+    def counting_depth_image(*args, **kwargs):
+        built['depth_image'] += 1
+        return original_depth_image(*args, **kwargs)
 
-        monkeypatch.setattr(stereo_node.outputs, name, counting)
+    monkeypatch.setattr(stereo_node.outputs, 'depth_image', counting_depth_image)
 
     class CountingPlanes(stereo_node.outputs.FramePlanes):
         def __init__(self, *args, **kwargs):
             super().__init__(*args, **kwargs)
             built['cloud plane'] += self.cloud is not None
             built['colour plane'] += self.color is not None
+            built['confidence plane'] += self.confidence is not None
 
     monkeypatch.setattr(stereo_node.outputs, 'FramePlanes', CountingPlanes)
     stamp, _ = harness.frame()
@@ -681,8 +681,8 @@ def test_expensive_outputs_only_with_subscribers_or_when_enabled(harness, monkey
                what='the node to see the unsubscriptions')
     built.update({name: 0 for name in built})
     stamp, _ = harness.frame()
-    assert built == {'cloud plane': 0, 'colour plane': 0, 'depth_image': 0,
-                     'confidence_image': 0}
+    assert built == {'cloud plane': 0, 'colour plane': 0, 'confidence plane': 0,
+                     'depth_image': 0}
     time.sleep(0.3)
     assert harness.sink.stamped('depth/camera_info', stamp) is None  # only beside a depth
 

@@ -187,8 +187,10 @@ def test_colour_and_confidence_images():
     rgb = colour.data.reshape(1, 3, 3)
     assert colour.encoding == 'rgb8' and rgb[0, 2].tolist() == [0, 0, 0]
     assert rgb[0, 0].tolist() != rgb[0, 1].tolist()
-    confidence = outputs.confidence_image(outputs.header(0, 0, 'f'),
-                                          np.array([[0.25, 1.0]], np.float32))
+    planes = built_planes(np.array([[5.0, 6.0]], np.float32), stereo_camera(),
+                          confidence=np.array([[0.25, 1.0]], np.float64))
+    confidence = planes.confidence_message(outputs.header(0, 0, 'f'))
+    assert confidence.encoding == '32FC1'
     assert confidence.data.view(np.float32).tolist() == [0.25, 1.0]
 
 
@@ -392,6 +394,7 @@ def test_planes_built_in_bands_and_on_two_threads_equal_the_whole_frame_at_once(
     disparity = rng.uniform(-20.0, 260.0, (height, width)).astype(np.float32)
     disparity[rng.random((height, width)) < 0.2] = np.nan
     rgb = rng.integers(0, 256, (height, width, 3), dtype=np.uint8)
+    confidence = rng.uniform(0.0, 1.0, (height, width)).astype(np.float32)
     header = outputs.header(1, 2, 'left_optical')
 
     def build(pool=None):
@@ -400,12 +403,14 @@ def test_planes_built_in_bands_and_on_two_threads_equal_the_whole_frame_at_once(
             for decimation in (1, 3):
                 planes = outputs.FramePlanes(
                     disparity, SEARCH, camera, depth=True, color=True, point_cloud=True,
-                    rgb=colour, decimation=decimation, min_depth=0.3, max_depth=4.0)
+                    rgb=colour, decimation=decimation, min_depth=0.3, max_depth=4.0,
+                    confidence=confidence)
                 planes.build(pool)
                 planes.build_cloud()
                 message = planes.disparity_message(header)
                 built += [message.image.data.tobytes(), message.valid_window,
                           planes.depth.tobytes(), planes.color.tobytes(),
+                          planes.confidence.tobytes(),
                           np.asarray(planes.cloud_message(header).data).tobytes()]
         return built
 

@@ -87,7 +87,9 @@ class FramePlanes:
     """The pixels of one frame's disparity, depth, colour and cloud, built band by band.
 
     :meth:`build` reads each band of rows (pipeline/row_bands.py) of the raw disparity once
-    and writes the band's d', depth and colour while it is in the core's cache: the depth
+    and writes the band's d', depth and colour while it is in the core's cache (and copies
+    the band of the engine's confidence, given one, so that it too is framed in place):
+    the depth
     from the band's d' and its range test, the colour from its d'. Built output by output,
     each read the disparity again and repeated the subtraction and the range test. Given a
     pool, it builds the bands on two threads (NumPy and OpenCV release the interpreter
@@ -108,7 +110,7 @@ class FramePlanes:
                  camera: StereoCamera | None = None, *, depth: bool = False,
                  color: bool = False, point_cloud: bool = False,
                  rgb: np.ndarray | None = None, decimation: int = 1, min_depth: float = 0.0,
-                 max_depth: float = float('inf')):
+                 max_depth: float = float('inf'), confidence: np.ndarray | None = None):
         if camera is None and (depth or point_cloud):
             raise ValueError('depth and point cloud need the stereo camera')
         self.camera = camera
@@ -125,6 +127,8 @@ class FramePlanes:
         self.valid = np.empty(shape, np.uint8)
         self.depth = payload_array(shape, np.float32) if depth or point_cloud else None
         self.color = payload_array((*shape, 3), np.uint8) if color else None
+        self._confidence = confidence
+        self.confidence = None if confidence is None else payload_array(shape, np.float32)
         self.cloud = None
         if point_cloud:
             # An organised cloud of every decimation-th row and column.
@@ -139,7 +143,7 @@ class FramePlanes:
         return row_bands(self._raw.shape[0], self._raw.shape[1] * 4)
 
     def build(self, pool: Executor | None = None) -> None:
-        """Build the disparity, depth and colour planes; with a `pool`, on two threads.
+        """Build the disparity, depth, colour and confidence planes; with a `pool`, on two threads.
 
         The pool's thread builds every other band while this one builds the rest.
         """
@@ -169,6 +173,8 @@ class FramePlanes:
                                             beta=-self.min_disparity * self._colour_scale)
                 cv2.bitwise_or(index, invalid, dst=index)
                 cv2.applyColorMap(index, _COLOUR_TABLE, dst=self.color[band])
+            if self.confidence is not None:
+                np.copyto(self.confidence[band], self._confidence[band])
 
     def build_cloud(self) -> None:
         """Build the cloud's points from the depth, which :meth:`build` must have finished."""
@@ -219,6 +225,10 @@ class FramePlanes:
         """Return the colourised disparity as an rgb8 image for rqt/rviz."""
         return image_message(msg_header, self.color, 'rgb8')
 
+    def confidence_message(self, msg_header):
+        """Return the engine's [0, 1] confidence as a 32FC1 image."""
+        return image_message(msg_header, self.confidence, '32FC1')
+
 
 def disparity_image(msg_header, disparity: np.ndarray, camera: StereoCamera,
                     search_range: DisparityRange):
@@ -233,11 +243,6 @@ def color_image(msg_header, disparity: np.ndarray, search_range: DisparityRange)
     planes = FramePlanes(disparity, search_range, color=True)
     planes.build()
     return planes.color_message(msg_header)
-
-
-def confidence_image(msg_header, confidence: np.ndarray):
-    """Wrap the engine's [0, 1] confidence as a 32FC1 image."""
-    return image_message(msg_header, confidence.astype(np.float32, copy=False), '32FC1')
 
 
 def inference_info(msg_header, result, *, decode_ms: float, point_cloud_ms: float,

@@ -82,7 +82,8 @@ def emit_frame_outputs(emit: Callable[[str, object], None], msg_header, result, 
         outputs.DisparityRange(0.0, float(settings.max_disparity)), camera,
         depth=settings.depth, color=settings.color, point_cloud=settings.point_cloud,
         rgb=left_rgb if settings.point_cloud_color else None, decimation=settings.decimation,
-        min_depth=settings.min_depth, max_depth=settings.max_depth)
+        min_depth=settings.min_depth, max_depth=settings.max_depth,
+        confidence=result.confidence if settings.confidence else None)
     planes.build(pool)
     disparity_emitted = threading.Event()
 
@@ -111,7 +112,7 @@ def emit_frame_outputs(emit: Callable[[str, object], None], msg_header, result, 
     if settings.color:
         emit('disparity/color', planes.color_message(msg_header))
     if settings.confidence:
-        emit('confidence', outputs.confidence_image(msg_header, result.confidence))
+        emit('confidence', planes.confidence_message(msg_header))
     if cloud is not None:
         point_cloud_ms = cloud.result()
     emit('inference_info', outputs.inference_info(
