@@ -87,13 +87,12 @@ class FramePlanes:
     """The pixels of one frame's disparity, depth, colour and cloud, built band by band.
 
     :meth:`build` reads each band of rows (pipeline/row_bands.py) of the raw disparity once
-    and writes the band's d', depth and colour while it is in the core's cache (and copies
-    the band of the engine's confidence, given one, so that it too is framed in place):
-    the depth
+    and writes the band's d', depth and colour while it is in the core's cache: the depth
     from the band's d' and its range test, the colour from its d'. Built output by output,
-    each read the disparity again and repeated the subtraction and the range test. Given a
-    pool, it builds the bands on two threads (NumPy and OpenCV release the interpreter
-    lock). :meth:`build_cloud` then makes the cloud from the depth.
+    each read the disparity again and repeated the subtraction and the range test. It also
+    copies the band of the engine's confidence, given one, so that it too is framed in
+    place. Given a pool, it builds the bands on two threads (NumPy and OpenCV release the
+    interpreter lock). :meth:`build_cloud` then makes the cloud from the depth.
 
     The planes share one validity. A pixel is valid where its raw disparity lies in the
     search range; its depth and cloud point also need d' > 0 and a depth within
@@ -127,7 +126,7 @@ class FramePlanes:
         self.valid = np.empty(shape, np.uint8)
         self.depth = payload_array(shape, np.float32) if depth or point_cloud else None
         self.color = payload_array((*shape, 3), np.uint8) if color else None
-        self._confidence = confidence
+        self._engine_confidence = confidence
         self.confidence = None if confidence is None else payload_array(shape, np.float32)
         self.cloud = None
         if point_cloud:
@@ -174,7 +173,7 @@ class FramePlanes:
                 cv2.bitwise_or(index, invalid, dst=index)
                 cv2.applyColorMap(index, _COLOUR_TABLE, dst=self.color[band])
             if self.confidence is not None:
-                np.copyto(self.confidence[band], self._confidence[band])
+                np.copyto(self.confidence[band], self._engine_confidence[band])
 
     def build_cloud(self) -> None:
         """Build the cloud's points from the depth, which :meth:`build` must have finished."""
