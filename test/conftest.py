@@ -9,6 +9,10 @@ Fixtures for other tests:
   group (a Python child: ``[sys.executable, "-c", code]``); every child is stopped after the test.
 - ``ros_executable(name) -> Path`` resolves an executable the way ``ros2 run wave_stereo_ros
   NAME`` does, after ``scripts/setup.sh`` and ``source .env.sh``.
+
+The marker ``@pytest.mark.needs_precision(backend, precision)`` skips a test where that runtime
+reports it cannot run the precision on this CPU (OpenVINO bf16 without AMX or avx512_bf16),
+with the runtime's own capability list as the reason; everywhere else the test runs.
 """
 
 import os
@@ -42,6 +46,23 @@ def pytest_report_header(config):
     """Say which DDS domain this run uses, to tell runs apart in logs."""
     return (f"ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']} (random), discovery LOCALHOST, "
             f'scratch {_SCRATCH}')
+
+
+def pytest_configure(config):
+    """Register the capability marker."""
+    config.addinivalue_line('markers', 'needs_precision(backend, precision): skip where the '
+                            'runtime reports this CPU cannot run that precision')
+
+
+def pytest_runtest_setup(item):
+    """Skip a test whose ``needs_precision`` this machine's runtime does not report."""
+    for mark in item.iter_markers('needs_precision'):
+        from wave_stereo_ros.inference.capabilities import unavailable
+
+        backend, precision = mark.args
+        missing = unavailable(backend, precision)
+        if missing:
+            pytest.skip(f'needs {backend} {precision}: {missing}')
 
 
 def pytest_unconfigure(config):

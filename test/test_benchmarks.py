@@ -12,7 +12,7 @@ import re
 import pytest
 from test_evaluate import write_shifted_pair_bag
 
-from wave_stereo_ros.inference import backend_benchmark, benchmark
+from wave_stereo_ros.inference import backend_benchmark, benchmark, capabilities
 from wave_stereo_ros.machine import cpu_name
 from wave_stereo_ros.offline import benchmark as offline_benchmark
 from wave_stereo_ros.pipeline.bagio import open_reader
@@ -76,24 +76,31 @@ def test_engine_benchmark_reports_latency_memory_stages_and_throughput(capsys):
     assert share == pytest.approx(100 * achieved / pace, abs=1.0, rel=0.05)
 
 
-def test_backend_benchmark_table_has_a_row_per_configuration(tmp_path, capsys):
-    # The `benchmark` console script; the torch backend only (onnxruntime's export costs
-    # several more seconds, and test_export covers that backend).
+def test_backend_benchmark_table_has_a_row_per_configuration(tmp_path, capsys, monkeypatch):
+    # The `benchmark` console script; the torch backend runs (onnxruntime's export costs
+    # several more seconds, and test_export covers that backend), and OpenVINO bf16 is made
+    # to look as on an AVX2-only CPU: listed as not available, while the rest still runs.
+    monkeypatch.setattr(capabilities, "openvino_capabilities",
+                        lambda device="CPU": ("FP32", "INT8"))
     table_json = tmp_path / "table.json"
     assert backend_benchmark.main([
-        "--configs", "torch:fp32", "--sizes", "64x96", "--iterations", "1", "--rounds", "1",
-        "--repeats", "2", "--threads", "1", "--device", "cpu", "--cache-dir",
+        "--configs", "torch:fp32", "openvino:bf16", "--sizes", "64x96", "--iterations", "1",
+        "--rounds", "1", "--repeats", "2", "--threads", "1", "--device", "cpu", "--cache-dir",
         str(tmp_path / "cache"), "--json", str(table_json), "--worker-timeout", "120"]) == 0
     printed = capsys.readouterr()
     assert "round 1/1 done" in printed.err
     rows = [line for line in printed.out.splitlines() if line.startswith("| ")]
-    assert len(rows) == 2, printed.out  # the header and the one configuration
+    assert len(rows) == 3, printed.out  # the header and the two configurations
+    assert rows[2].startswith("| openvino:bf16 | 1 | not available here: OpenVINO CPU lacks "
+                              "BF16 (it reports FP32, INT8) |"), rows[2]
     assert rows[0].startswith("| config | it | 64x96 median ms | min ms |")
     cells = rows[1].strip("| ").split(" | ")
     assert cells[:2] == ["torch:fp32", "1"], rows[1]
     assert "1 threads; 1 rounds x 2 frames per configuration" in printed.out
     stats = json.loads(table_json.read_text())
-    assert [(row["config"], row["iterations"]) for row in stats] == [("torch:fp32", 1)]
+    assert [(row["config"], row["iterations"]) for row in stats] == [("torch:fp32", 1),
+                                                                     ("openvino:bf16", 1)]
+    assert stats[1]["sizes"]["64x96"]["error"].startswith("not available here")
     cell = stats[0]["sizes"]["64x96"]
     assert cell["frames"] == 2  # rounds × repeats
     assert math.isfinite(cell["median_ms"]) and 0 < cell["min_ms"] <= cell["median_ms"]

@@ -149,6 +149,7 @@ def test_fp32_backends_match_torch_on_the_parity_fixture(backend, parity_model, 
     assert np.abs(result.confidence - torch_result.confidence).max() < 1e-3
 
 
+@pytest.mark.needs_precision("openvino", "bf16")
 def test_openvino_bf16_stays_as_close_to_fp32_as_torch_bf16(parity_model, fixture, cache,
                                                             torch_result):
     # The fp32 test above has compiled into the same cache: a bf16 engine must not pick up

@@ -7,7 +7,8 @@ disparity's agreement with torch fp32 at the same size and iterations (max and m
 round, and the rounds visit the configurations in turn, so load on the machine hits all of
 them alike. The first frame of each process (export, compilation, warm-up) is not timed.
 The input is the bundled Motorcycle pair resized to each size; without ``--weights`` the
-bundled default weights are used.
+bundled default weights are used. A precision this CPU's runtime does not report (OpenVINO
+bf16 without AMX or avx512_bf16) is listed as not available here, and the rest still run.
 """
 
 import argparse
@@ -22,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from ..machine import cpu_name
+from .capabilities import torch_bf16_note, unavailable
 
 CPU_CONFIGS = ("torch:fp32", "torch:bf16", "onnxruntime:fp32", "openvino:fp32",
                "openvino:bf16")
@@ -109,7 +111,8 @@ def main(argv=None) -> int:
     sizes = [parse_size(s) for s in args.sizes]
     cells = [(c, s, n) for n in args.iterations for c in configs for s in sizes]
     times = {cell: [] for cell in cells}
-    failures = {}
+    failures = {cell: f"not available here: {missing}" for cell in cells
+                if (missing := unavailable(**parse_config(cell[0])))}
     scratch = Path(tempfile.mkdtemp(prefix="wave_stereo_benchmark_"))
     for round_index in range(args.rounds):
         for cell in cells:
@@ -128,10 +131,10 @@ def main(argv=None) -> int:
                                       timeout=args.worker_timeout,
                                       env={**os.environ, "OMP_NUM_THREADS": str(args.threads)})
             except subprocess.TimeoutExpired:
-                failures[cell] = f"over {args.worker_timeout:.0f} s"
+                failures[cell] = f"failed: over {args.worker_timeout:.0f} s"
                 continue
             if done.returncode:
-                failures[cell] = (done.stderr.strip().splitlines() or ["failed"])[-1]
+                failures[cell] = "failed: " + (done.stderr.strip().splitlines() or ["?"])[-1]
                 continue
             times[cell] += json.loads(done.stdout.strip().splitlines()[-1])["times"]
         print(f"round {round_index + 1}/{args.rounds} done", file=sys.stderr, flush=True)
@@ -191,13 +194,16 @@ def print_table(args, configs, sizes, rows):
         for h, w in sizes:
             stats = row["sizes"][f"{h}x{w}"]
             if "error" in stats:
-                cells += [f"failed: {stats['error'][:60]}"] + [""] * 5
+                cells += [stats["error"][:100]] + [""] * 5
                 continue
             acc = stats.get("vs_torch_fp32")
             cells += [f"{stats['median_ms']:.0f}", f"{stats['min_ms']:.0f}"]
             cells += ([f"{acc['max']:.3g}", f"{acc['mean']:.3g}", f"{acc['within_0.1']:.2f}",
                        f"{acc['within_1']:.2f}"] if acc else ["", "", "", ""])
         print("| " + " | ".join(cells) + " |")
+    note = torch_bf16_note()
+    if note and any(c.startswith("torch") and c.endswith(":bf16") for c in configs):
+        print(f"Note: {note}.")
 
 
 def _machine() -> str:

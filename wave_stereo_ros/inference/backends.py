@@ -16,6 +16,7 @@ from typing import Dict
 import numpy as np
 import torch
 
+from .capabilities import ONNXRUNTIME_PROVIDERS, OPENVINO_CAPABILITY
 from .confidence import confidence_mass
 from .export import INPUTS, OUTPUTS, ExportSettings, cached_export
 from .preprocess import normalize_and_pad
@@ -77,8 +78,6 @@ class ExportedBackend:
 
 
 _ORT_DEVICE = re.compile(r"^(cpu|cuda|tensorrt)(?::(\d+))?$")
-_ORT_PROVIDERS = {"cpu": "CPUExecutionProvider", "cuda": "CUDAExecutionProvider",
-                  "tensorrt": "TensorrtExecutionProvider"}
 _ORT_PRECISIONS = {"cpu": ("fp32",), "cuda": ("fp32", "fp16"), "tensorrt": ("fp32", "fp16")}
 
 
@@ -100,7 +99,7 @@ class OnnxRuntimeBackend(ExportedBackend):
             raise ValueError(f"onnxruntime backend_device must be cpu, cuda[:N] or "
                              f"tensorrt[:N], got {device!r}")
         self.kind, self.index = match.group(1), int(match.group(2) or 0)
-        self.provider = _ORT_PROVIDERS[self.kind]
+        self.provider = ONNXRUNTIME_PROVIDERS[self.kind]
         available = onnxruntime.get_available_providers()
         if self.provider not in available:
             raise ValueError(f"onnxruntime has no {self.provider} on this machine (available: "
@@ -158,7 +157,7 @@ class OnnxRuntimeBackend(ExportedBackend):
         return session.run(list(OUTPUTS), feeds)
 
 
-_OV_PRECISIONS = {"fp32": ("f32", "FP32"), "bf16": ("bf16", "BF16"), "fp16": ("f16", "FP16")}
+_OV_HINTS = {"fp32": "f32", "bf16": "bf16", "fp16": "f16"}
 
 
 class OpenVinoBackend(ExportedBackend):
@@ -181,9 +180,9 @@ class OpenVinoBackend(ExportedBackend):
         if self.device not in available and family not in {d.split(".")[0] for d in available}:
             raise ValueError(f"OpenVINO device {self.device!r} is not available on this machine "
                              f"(available: {', '.join(available)})")
-        hint, capability = _OV_PRECISIONS.get(precision, (None, None))
+        hint = _OV_HINTS.get(precision)
         capabilities = self.core.get_property(self.device, "OPTIMIZATION_CAPABILITIES")
-        if hint is None or capability not in capabilities:
+        if hint is None or OPENVINO_CAPABILITY[precision] not in capabilities:
             raise ValueError(f"OpenVINO {self.device} cannot run {precision} (its capabilities: "
                              f"{', '.join(capabilities)})")
         self.precision = precision

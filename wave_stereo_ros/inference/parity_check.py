@@ -4,8 +4,8 @@
 seeded weights (shared/reference/parity.md) on its 160×320 Motorcycle pair, 8 iterations,
 and prints per configuration (``backend[/backend_device]:precision``) the agreement with
 torch fp32 and with the release's own output: % of pixels within 0.01 px (the fp32 bar is
-99.9 %), within 1 px, and max/mean |Δ|. A configuration the machine cannot run is listed
-with its error.
+99.9 %), within 1 px, and max/mean |Δ|. A precision this CPU's runtime does not report is
+listed as not available here; a configuration that fails otherwise is listed with its error.
 """
 
 import argparse
@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from .backend_benchmark import agreement, parse_config
+from .capabilities import unavailable
 
 FIXTURE = Path(__file__).resolve().parents[2] / "test" / "data" / "parity_motorcycle_160x320.npz"
 
@@ -51,6 +52,10 @@ def main(argv=None) -> int:
     for config in args.configs:
         settings = parse_config(config)
         device = args.device if settings["backend"] == "torch" else "cpu"
+        missing = unavailable(**settings)
+        if missing:
+            print(f"| {config} | not available here: {missing} ||||||")
+            continue
         try:
             engine = StereoEngine.from_model(model, device=device, cache_dir=args.cache_dir,
                                              **settings)
