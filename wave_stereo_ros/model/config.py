@@ -25,7 +25,16 @@ class WaveStereoConfig:
     release). Everything else changes the state_dict.
     ``valid_iters`` is the release's VALID_ITERS (4), recorded so configs round-trip with
     the release; this package evaluates with ``inference_iters`` (the paper's 8).
+
+    The widths after ``hidden_dim`` are the release's fixed channel counts, made settable
+    so that :mod:`.variants` can size the network for a CPU: ``encoder_dim`` (each GWCE
+    branch), ``encoder_fused_dim`` (the GWCE fusion), ``head_dim`` (the disparity head),
+    ``hnet_dim`` and ``context_dim`` (the middle layers that make h0 and the GRU's context),
+    ``mask_dim`` (the upsampling decoder's 1/4 features) and ``upsample_dims`` (its 1/2-resolution
+    stem, its 1/2 fusion, its full-resolution stem). ``variant`` names the set.
     """
+
+    variant: str = "full"
 
     max_disp: int = 192
     expanse_ratio: int = 4
@@ -33,6 +42,13 @@ class WaveStereoConfig:
     corr_levels: int = 2
     corr_radius: int = 4
     hidden_dim: int = 64
+    encoder_dim: int = 64
+    encoder_fused_dim: int = 128
+    head_dim: int = 128
+    hnet_dim: int = 128
+    context_dim: int = 384
+    mask_dim: int = 32
+    upsample_dims: Tuple[int, int, int] = (32, 64, 16)
     left_att: bool = True
     tf_dim: int = 128
     tf_layers: int = 3
@@ -50,6 +66,9 @@ class WaveStereoConfig:
     def __post_init__(self):
         """Normalise YAML lists to tuples and reject values the network cannot build."""
         self.aggregation_blocks = tuple(int(b) for b in self.aggregation_blocks)
+        self.upsample_dims = tuple(int(d) for d in self.upsample_dims)
+        if len(self.upsample_dims) != 3 or min(self.upsample_dims) < 2:
+            raise ValueError(f"upsample_dims must be three widths >= 2, got {self.upsample_dims}")
         if len(self.aggregation_blocks) != 3 or min(self.aggregation_blocks) < 1:
             raise ValueError(
                 f"aggregation_blocks must be three counts >= 1, got {self.aggregation_blocks}"
@@ -63,6 +82,11 @@ class WaveStereoConfig:
                 f"tf_dpt_levels must be in 1..tf_layers ({self.tf_layers}), "
                 f"got {self.tf_dpt_levels}"
             )
+        widths = ("hidden_dim", "encoder_dim", "encoder_fused_dim", "head_dim", "hnet_dim",
+                  "context_dim", "mask_dim")
+        for name in widths:
+            if getattr(self, name) < 2:
+                raise ValueError(f"{name} must be at least 2 channels, got {getattr(self, name)}")
         validate_runtime(self.tf_refine_every, self.context_upsample_mode,
                          self.context_upsample_sigma)
         for name in ("train_iters", "valid_iters", "inference_iters"):
@@ -82,6 +106,7 @@ class WaveStereoConfig:
         """Plain types only, so the dict survives YAML and ``torch.load(weights_only=True)``."""
         values = asdict(self)
         values["aggregation_blocks"] = list(self.aggregation_blocks)
+        values["upsample_dims"] = list(self.upsample_dims)
         return values
 
     @classmethod

@@ -28,18 +28,19 @@ class GeoWarpEncoder(nn.Module):
     """Encode matching search, residual alignment and the disparity prior into motion features.
 
     Output: ``hidden_dim - 1`` fused channels plus the current disparity (``hidden_dim``).
+    Each branch is ``branch_dim`` wide (64 in the release), the fusion ``fused_dim`` (128).
     """
 
-    def __init__(self, corr_channels, feature_ch, hidden_dim):
+    def __init__(self, corr_channels, feature_ch, hidden_dim, branch_dim=64, fused_dim=128):
         super().__init__()
-        self.convc1 = nn.Conv2d(corr_channels, 64, 1)
-        self.convc2 = nn.Conv2d(64, 64, 3, padding=1)
-        self.convd1 = nn.Conv2d(1, 64, 7, padding=3)
-        self.convd2 = nn.Conv2d(64, 64, 3, padding=1)
-        self.warp_fusion = nn.Conv2d(2 * feature_ch, 64, 3, padding=1)
-        self.warp_conv = nn.Conv2d(64, 64, 3, padding=1)
-        self.conv = nn.Conv2d(3 * 64, 128, 3, padding=1)
-        self.conv2 = nn.Conv2d(128, hidden_dim - 1, 3, padding=1)
+        self.convc1 = nn.Conv2d(corr_channels, branch_dim, 1)
+        self.convc2 = nn.Conv2d(branch_dim, branch_dim, 3, padding=1)
+        self.convd1 = nn.Conv2d(1, branch_dim, 7, padding=3)
+        self.convd2 = nn.Conv2d(branch_dim, branch_dim, 3, padding=1)
+        self.warp_fusion = nn.Conv2d(2 * feature_ch, branch_dim, 3, padding=1)
+        self.warp_conv = nn.Conv2d(branch_dim, branch_dim, 3, padding=1)
+        self.conv = nn.Conv2d(3 * branch_dim, fused_dim, 3, padding=1)
+        self.conv2 = nn.Conv2d(fused_dim, hidden_dim - 1, 3, padding=1)
 
     def forward(self, corr, disp, left, right):
         """Return the motion features m for one iteration."""

@@ -13,10 +13,10 @@ from .stages import STAGES
 class DispHead(nn.Module):
     """Two 3×3 convs that decode the hidden state into a disparity residual."""
 
-    def __init__(self, hidden_dim):
+    def __init__(self, hidden_dim, mid_dim=128):
         super().__init__()
-        self.conv1 = nn.Conv2d(hidden_dim, 128, 3, padding=1)
-        self.conv2 = nn.Conv2d(128, 1, 3, padding=1)
+        self.conv1 = nn.Conv2d(hidden_dim, mid_dim, 3, padding=1)
+        self.conv2 = nn.Conv2d(mid_dim, 1, 3, padding=1)
         self.relu = nn.ReLU(inplace=True)
 
     def forward(self, h):
@@ -31,13 +31,15 @@ class UpdateBlock(nn.Module):
         super().__init__()
         hidden = config.hidden_dim
         self.tf_gate = nn.Parameter(torch.full((1,), -0.1))
-        self.encoder = GeoWarpEncoder(corr_channels, feature_ch, hidden)
+        self.encoder = GeoWarpEncoder(corr_channels, feature_ch, hidden, config.encoder_dim,
+                                      config.encoder_fused_dim)
         self.gru = ConvGRU(hidden, hidden)
         self.transformer = GlobalContext(hidden, config.tf_dim, config.tf_layers,
                                          config.tf_heads, config.tf_mlp_ratio,
                                          config.tf_dpt_levels, config.tf_dropout)
-        self.disp_head = DispHead(hidden)
-        self.mask_feat_4 = nn.Sequential(nn.Conv2d(hidden, 32, 3, padding=1), nn.LeakyReLU(0.01))
+        self.disp_head = DispHead(hidden, config.head_dim)
+        self.mask_feat_4 = nn.Sequential(nn.Conv2d(hidden, config.mask_dim, 3, padding=1),
+                                         nn.LeakyReLU(0.01))
 
     def forward(self, h, context, geometry, disp, left, right, inject_global):
         """Look up the geometry volume, update the hidden state; return it and Δd."""

@@ -64,21 +64,22 @@ class WaveStereo(nn.Module):
         self.backbone = Backbone()
         self.cost_agg = CostAggregation(self.num_disp, cfg.aggregation_blocks,
                                         cfg.expanse_ratio, feat[:3], cfg.left_att)
-        self.hnet = nn.Sequential(ConvBlock(feat[0], 128, 3, 1, 1, act=nn.ReLU),
-                                  ConvBlock(128, hidden, 3, 1, 1, act=nn.ReLU))
-        self.context_zqr_conv = nn.Sequential(ConvBlock(feat[0], 6 * hidden, 3, 1, 1, act=nn.ReLU),
-                                              ConvBlock(6 * hidden, 3 * hidden, 3, 1, 1,
-                                                        act=nn.ReLU))
+        self.hnet = nn.Sequential(ConvBlock(feat[0], cfg.hnet_dim, 3, 1, 1, act=nn.ReLU),
+                                  ConvBlock(cfg.hnet_dim, hidden, 3, 1, 1, act=nn.ReLU))
+        self.context_zqr_conv = nn.Sequential(
+            ConvBlock(feat[0], cfg.context_dim, 3, 1, 1, act=nn.ReLU),
+            ConvBlock(cfg.context_dim, 3 * hidden, 3, 1, 1, act=nn.ReLU))
         corr_channels = cfg.corr_levels * (2 * cfg.corr_radius + 1)
         self.update_block = UpdateBlock(cfg, corr_channels, feat[0])
-        self.stem_2 = nn.Sequential(ConvAct(3, 32, 3, 2, 1, instance_norm=True),
-                                    nn.Conv2d(32, 32, 3, 1, 1, bias=False),
-                                    nn.InstanceNorm2d(32), nn.ReLU())
-        self.stem_1 = ConvAct(3, 16, 3, 1, 1, instance_norm=True)
-        self.spx_2_gru = UpConvFuse(32, 32, 64)
-        self.spx = nn.Sequential(nn.Conv2d(64, 32, 3, 1, 1, bias=False), nn.ReLU())
-        self.spx_1_gru = UpConvFuse(32, 16, 16)
-        self.spx_gru = nn.Conv2d(16, 9, 3, 1, 1)
+        half, half_fused, full = cfg.upsample_dims
+        self.stem_2 = nn.Sequential(ConvAct(3, half, 3, 2, 1, instance_norm=True),
+                                    nn.Conv2d(half, half, 3, 1, 1, bias=False),
+                                    nn.InstanceNorm2d(half), nn.ReLU())
+        self.stem_1 = ConvAct(3, full, 3, 1, 1, instance_norm=True)
+        self.spx_2_gru = UpConvFuse(cfg.mask_dim, half, half_fused)
+        self.spx = nn.Sequential(nn.Conv2d(half_fused, half, 3, 1, 1, bias=False), nn.ReLU())
+        self.spx_1_gru = UpConvFuse(half, full, full)
+        self.spx_gru = nn.Conv2d(full, 9, 3, 1, 1)
 
     def forward(self, left: torch.Tensor, right: torch.Tensor, iterations: Optional[int] = None,
                 pgcp_every: Optional[int] = None,
