@@ -33,28 +33,35 @@ or ``model.`` prefixes; casts to the model's dtype; raises ``CheckpointError``) 
 ``save_checkpoint(path, model, dtype=None, **extra)`` (state_dict + config);
 ``model_from_checkpoint(path)`` builds the architecture a file's config describes and loads it.
 ``fill_deterministic(model, seed)`` regenerates the parity weights.
+``variant_config("full" | "compact")`` gives a named configuration (:mod:`.variants`);
+``load_matching(model, path)`` starts one variant from another's weights where they agree.
 """
 
 from .checkpoint import (
     CheckpointError,
     load_checkpoint,
+    load_matching,
     model_from_checkpoint,
     read_checkpoint,
     save_checkpoint,
 )
 from .config import WaveStereoConfig
 from .deterministic_init import fill_deterministic
+from .variants import VARIANTS, variant_config
 from .wave_stereo import StereoPrediction, WaveStereo, pgcp_schedule
 
 __all__ = [
     "CheckpointError",
     "StereoPrediction",
+    "VARIANTS",
     "WaveStereo",
     "WaveStereoConfig",
     "fill_deterministic",
     "load_checkpoint",
+    "load_matching",
     "model_from_checkpoint",
     "pgcp_schedule",
     "read_checkpoint",
     "save_checkpoint",
+    "variant_config",
 ]

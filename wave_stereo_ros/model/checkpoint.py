@@ -101,6 +101,23 @@ def load_state(model: nn.Module, state: Mapping[str, torch.Tensor], source, stri
     model.load_state_dict(cast, strict=strict)
 
 
+def load_matching(model: nn.Module, path) -> Tuple[int, int]:
+    """Copy the tensors of ``path`` whose name and shape ``model`` shares; keep the rest.
+
+    This is how a differently sized variant starts from another's weights (the compact
+    network takes the full one's backbone and cost aggregation). Returns (tensors copied,
+    tensors of the model left as they were).
+    """
+    state, _ = read_checkpoint(path)
+    own = model.state_dict()
+    shared = {k: state[k] for k in own if k in state and state[k].shape == own[k].shape}
+    if not shared:
+        raise CheckpointError(f"checkpoint {path} shares no tensor (name and shape) with "
+                              f"{type(model).__name__}")
+    model.load_state_dict({k: v.to(own[k].dtype) for k, v in shared.items()}, strict=False)
+    return len(shared), len(own) - len(shared)
+
+
 def load_checkpoint(model: nn.Module, path, strict: bool = True) -> Dict[str, Any]:
     """Load weights from ``path`` into ``model``; returns the file's other entries."""
     state, meta = read_checkpoint(path)

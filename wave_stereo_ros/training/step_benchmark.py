@@ -18,6 +18,7 @@ import time
 import torch
 from torch.utils.data import default_collate
 
+from ..inference.capabilities import torch_bf16_note
 from ..machine import cpu_name
 from ..model import WaveStereo, WaveStereoConfig
 from .augment import AugmentConfig
@@ -87,6 +88,9 @@ def main(argv=None) -> int:
         print(f"  {precision}  median {medians[precision]:7.2f} s   min "
               f"{min(seconds[precision]):7.2f} s   last loss {losses[precision]:.3f}")
     print(f"  fp32 / bf16 median step time: {medians['fp32'] / medians['bf16']:.2f}x")
+    note = torch_bf16_note()
+    if note:
+        print(f"  ({note})")
     return 0
 
 

@@ -36,11 +36,13 @@ from torch.utils.data import DataLoader, DistributedSampler
 from ..inference.device import PRECISIONS, resolve_precision
 from ..inference.preprocess import crop_padding, normalize_and_pad, padding_for
 from ..model import (
+    VARIANTS,
     CheckpointError,
     WaveStereo,
-    WaveStereoConfig,
+    load_matching,
     model_from_checkpoint,
     save_checkpoint,
+    variant_config,
 )
 from ..offline.metrics import error_counts
 from ..settings import DEFAULTS
@@ -88,6 +90,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--init-weights", type=Path, default=None,
                    help="start from these weights (fine-tuning a released checkpoint or ours); "
                         "fresh optimiser and schedule")
+    p.add_argument("--variant", choices=tuple(VARIANTS), default=None,
+                   help="architecture of a new run (default: that of --init-weights, else "
+                        "full); with --init-weights of another variant, the tensors the two "
+                        "share by name and shape are copied and the rest start at random")
     p.add_argument("--resume", default=None,
                    help="continue a run: a checkpoint path or 'auto' (OUT/last.pth if present)")
     p.add_argument("--freeze-bn", action="store_true",
@@ -160,8 +166,8 @@ def network_input(images: torch.Tensor) -> torch.Tensor:
     return normalize_and_pad(images, padding_for(tuple(images.shape[-2:])))
 
 
-PHASE_KEYS = ("steps", "batch_size", "crop", "final_crop", "final_crop_from", "train_iters",
-              "lr", "dataset", "seed", "precision")
+PHASE_KEYS = ("variant", "steps", "batch_size", "crop", "final_crop", "final_crop_from",
+              "train_iters", "lr", "dataset", "seed", "precision")
 # The flags a resumed run takes from the command line; all others come from its checkpoint.
 RUN_CONTROL = ("out", "resume", "device", "workers", "threads", "log_every", "save_every",
                "val_every", "max_minutes", "stop_at")
@@ -195,18 +201,27 @@ def build_model(args, resume: Optional[Path]) -> Tuple[WaveStereo, List[Dict], D
     """Create the network: from the run being resumed, else --init-weights, else at random.
 
     A resumed run rebuilds the architecture its own checkpoint stores, so it does not depend
-    on the command line repeating --init-weights. Also returns the lineage of the starting
-    weights (empty for a random start) and the resumed checkpoint's other entries (or {}).
+    on the command line repeating --init-weights. ``--variant`` other than the initial
+    weights' copies what the two share (:func:`load_matching`). Also returns the lineage of
+    the starting weights (empty for a random start) and the resumed checkpoint's other
+    entries (or {}).
     """
     if resume is not None:
         model, run_state = model_from_checkpoint(resume)
-        lineage = list(run_state.get("lineage", []))
-    elif args.init_weights is not None:
-        model, meta = model_from_checkpoint(args.init_weights)
-        lineage, run_state = earlier_phases(args.init_weights, meta), {}
-    else:
-        model, lineage, run_state = WaveStereo(WaveStereoConfig()), [], {}
-    return model, lineage, run_state
+        return model, list(run_state.get("lineage", [])), run_state
+    if args.init_weights is None:
+        return WaveStereo(variant_config(args.variant or "full")), [], {}
+    model, meta = model_from_checkpoint(args.init_weights)
+    lineage = earlier_phases(args.init_weights, meta)
+    source_variant = model.config.variant
+    if args.variant not in (None, source_variant):
+        model = WaveStereo(variant_config(args.variant))
+        copied, fresh = load_matching(model, args.init_weights)
+        print(f"train: {args.variant} variant: {copied} tensors copied from the "
+              f"{source_variant} weights {args.init_weights}, {fresh} start at random",
+              flush=True)
+        lineage[-1] = {**lineage[-1], "variant": source_variant, "tensors_copied": copied}
+    return model, lineage, {}
 
 
 def _plain(value):
