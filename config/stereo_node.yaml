@@ -5,8 +5,8 @@
     # Engine. An empty weights path loads the bundled default checkpoint.
     weights: ""
     device: "auto"            # torch backend: auto, cpu, cuda, cuda:N
-    precision: "fp32"         # fp32, fp16, bf16
-    backend: "torch"          # torch, onnxruntime, openvino
+    precision: "auto"         # auto (bf16 where the runtime reports it, else fp32), fp32, fp16, bf16
+    backend: "auto"           # auto (torch on a CUDA GPU, else openvino), torch, onnxruntime, openvino
     backend_device: ""        # onnxruntime: cpu, cuda[:N], tensorrt[:N]; openvino: CPU, GPU[.N], NPU
     iterations: 8             # 1..32, the paper uses 8
     max_disparity: 192        # input pixels; above 192 the input is scaled down

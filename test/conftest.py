@@ -7,6 +7,7 @@ tests never meet other people's nodes on a shared machine, and logs stay out of 
 Fixtures for other tests:
 - ``spawn(argv, name=None, env=None, cwd=None) -> Child`` starts a process in its own process
   group (a Python child: ``[sys.executable, "-c", code]``); every child is stopped after the test.
+- ``auto_choice_on_cpu``: the backend, precision and device string that ``auto`` picks here;
 - ``ros_executable(name) -> Path`` resolves an executable the way ``ros2 run wave_stereo_ros
   NAME`` does, after ``scripts/setup.sh`` and ``source .env.sh``.
 
@@ -63,6 +64,23 @@ def pytest_runtest_setup(item):
         missing = unavailable(backend, precision)
         if missing:
             pytest.skip(f'needs {backend} {precision}: {missing}')
+
+
+@pytest.fixture(scope='session')
+def auto_choice_on_cpu():
+    """Return what ``backend: auto`` and ``precision: auto`` give here with ``device: cpu``.
+
+    Attributes ``backend``, ``precision``, ``reason`` and ``device``, the engine's device string
+    (``cpu`` for torch, ``openvino:CPU`` for OpenVINO).
+    """
+    from types import SimpleNamespace
+
+    from wave_stereo_ros.inference.capabilities import this_machine
+    from wave_stereo_ros.inference.runtime_choice import choose_runtime
+
+    chosen = choose_runtime(this_machine(), device='cpu')
+    device = 'cpu' if chosen.backend == 'torch' else f'{chosen.backend}:CPU'
+    return SimpleNamespace(**vars(chosen), device=device)
 
 
 def pytest_unconfigure(config):

@@ -119,13 +119,16 @@ def disparity_count(bag):
         reader.close()
 
 
-def test_offline_benchmark_compares_replay_with_the_engine_alone(tmp_path, capsys):
+def test_offline_benchmark_compares_replay_with_the_engine_alone(tmp_path, capsys,
+                                                                 auto_choice_on_cpu):
     input_bag = write_shifted_pair_bag(tmp_path / "in", 2)
     scratch = tmp_path / "scratch"
     assert offline_benchmark.main([str(input_bag), str(scratch), "--device", "cpu",
                                    "--iterations", "1"]) == 0
     out = capsys.readouterr().out
-    assert line_starting(out, "device").strip() == "device cpu (fp32), 2 pairs of 96x64"
+    chosen = auto_choice_on_cpu  # the tools' defaults: auto
+    assert line_starting(out, "device").strip() == (
+        f"device {chosen.device} ({chosen.precision}), 2 pairs of 96x64")
     engine_hz, = numbers(line_starting(out, "engine alone:"))
     replay_hz, share = numbers(line_starting(out, "replay_bag:"))
     assert engine_hz > 0 and replay_hz > 0
@@ -167,13 +170,16 @@ def check_node_row(row, stand_in_ms=None):
         assert inference >= stand_in_ms  # the stand-in sleeps that long
 
 
-def test_benchmark_node_with_the_real_engine_prints_one_row_per_frame(capsys):
+def test_benchmark_node_with_the_real_engine_prints_one_row_per_frame(capsys,
+                                                                      auto_choice_on_cpu):
     from wave_stereo_ros.ros import benchmark_node
 
     assert benchmark_node.main(["--width", "96", "--height", "64", "--frames", "1",
                                 "--device", "cpu", "--iterations", "1"]) == 0
     out = capsys.readouterr().out
-    assert out.startswith("96x64, torch engine on cpu (fp32), 1 iterations, network scale 1,")
+    chosen = auto_choice_on_cpu  # the node's defaults: auto
+    assert out.startswith(f"96x64, auto backend, engine on {chosen.device} "
+                          f"({chosen.precision}), 1 iterations, network scale 1,")
     assert f"; CPU {cpu_name()}\n" in out
     table = node_table(out)
     assert list(table) == ["warm-up", "1", "median"]
@@ -196,7 +202,7 @@ def test_benchmark_node_stand_in_streams_and_reports_throughput(capsys):
                                 "--stand-in-ms", "5", "--all-outputs",
                                 "--stream-seconds", "1"]) == 0
     out = capsys.readouterr().out
-    assert out.startswith("96x64, torch engine on stand-in (fp32), 8 iterations,")
+    assert out.startswith("96x64, auto backend, engine on stand-in (fp32), 8 iterations,")
     table = node_table(out)
     assert list(table) == ["warm-up", "1", "median"]
     for row in table.values():

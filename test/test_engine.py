@@ -1,5 +1,7 @@
 """The engine: input checks, colour handling, settings, devices, padding and disparity scaling."""
 
+from pathlib import Path
+
 import cv2
 import numpy as np
 import pytest
@@ -7,16 +9,26 @@ import torch
 
 from wave_stereo_ros.inference import StereoEngine, WeightsError
 from wave_stereo_ros.inference import engine as engine_module
+from wave_stereo_ros.inference.capabilities import this_machine
 from wave_stereo_ros.inference.preprocess import IMAGENET_MEAN, IMAGENET_STD
+from wave_stereo_ros.inference.runtime_choice import choose_runtime
 from wave_stereo_ros.inference.scale_upsampling import guided_upsample
-from wave_stereo_ros.model import WaveStereo, WaveStereoConfig, fill_deterministic, read_checkpoint
+from wave_stereo_ros.model import (
+    WaveStereo,
+    WaveStereoConfig,
+    fill_deterministic,
+    read_checkpoint,
+    save_checkpoint,
+    variant_config,
+)
 from wave_stereo_ros.model.wave_stereo import StereoPrediction
 from wave_stereo_ros.settings import DEFAULTS
 
 
 @pytest.fixture(scope="module")
 def engine():
-    return StereoEngine.from_model(fill_deterministic(WaveStereo()), device="cpu", iterations=2)
+    return StereoEngine.from_model(fill_deterministic(WaveStereo()), device="cpu",
+                                   backend="torch", precision="fp32", iterations=2)
 
 
 def _pair(h=64, w=96, seed=0):
@@ -98,31 +110,37 @@ def test_device_and_precision_errors():
     with pytest.raises(ValueError, match="not 'auto'"):
         StereoEngine.from_model(model, device="gpu0")
     with pytest.raises(ValueError, match="fp16' needs CUDA"):
-        StereoEngine.from_model(model, device="cpu", precision="fp16")
+        StereoEngine.from_model(model, device="cpu", backend="torch", precision="fp16")
     with pytest.raises(ValueError, match="precision must be one of"):
-        StereoEngine.from_model(model, device="cpu", precision="int8")
-    auto = StereoEngine.from_model(model, device="auto")
+        StereoEngine.from_model(model, device="cpu", backend="torch", precision="int8")
+    auto = StereoEngine.from_model(model, device="auto", backend="torch")
     assert auto.device == ("cuda:0" if torch.cuda.is_available() else "cpu")
     with pytest.raises(ValueError, match="either weights .* or model"):
-        StereoEngine(weights="zeroshot.pth", model=model, device="cpu")
+        StereoEngine(weights="zeroshot.pth", model=model, device="cpu", backend="torch",
+                     precision="fp32")
 
 
 def test_engine_defaults_are_the_same_from_a_file_and_from_a_model():
-    from_file = StereoEngine(device="cpu")
-    from_model = StereoEngine.from_model(WaveStereo(), device="cpu")
+    from_file = StereoEngine()
+    from_model = StereoEngine.from_model(WaveStereo())
     settings = ("iterations", "max_disparity", "pgcp_every", "upsample_mode", "network_scale",
-                "scale_upsampling", "backend", "backend_device")
+                "scale_upsampling", "backend_device")
     assert [getattr(from_file, k) for k in settings] == [getattr(from_model, k) for k in settings]
     assert [getattr(from_model, k) for k in settings] == [DEFAULTS[k] for k in settings]
     assert from_model.iterations == 8 and from_model.pgcp_every == 3
-    assert (from_model.network_scale, from_model.backend) == (1.0, "torch")
+    # backend and precision default to auto, resolved for this machine alike.
+    assert DEFAULTS["backend"] == DEFAULTS["precision"] == "auto"
+    chosen = choose_runtime(this_machine())
+    for engine in (from_file, from_model):
+        assert (engine.backend, engine.precision) == (chosen.backend, chosen.precision)
 
 
 def test_bf16_on_cpu_runs_close_to_fp32():
     net = fill_deterministic(WaveStereo())
     left, right = _pair(64, 64, seed=5)
-    fp32 = StereoEngine.from_model(net, device="cpu", iterations=1).infer(left, right)
-    bf16 = StereoEngine.from_model(net, device="cpu", precision="bf16",
+    fp32 = StereoEngine.from_model(net, device="cpu", backend="torch", precision="fp32",
+                                   iterations=1).infer(left, right)
+    bf16 = StereoEngine.from_model(net, device="cpu", backend="torch", precision="bf16",
                                    iterations=1).infer(left, right)
     assert bf16.precision == "bf16"
     both = ~np.isnan(fp32.disparity) & ~np.isnan(bf16.disparity)
@@ -137,8 +155,9 @@ def test_refuses_random_weights_unless_allowed(tmp_path, monkeypatch):
     # As on a checkout without the bundled file: the default path points nowhere.
     monkeypatch.setattr(engine_module, "DEFAULT_WEIGHTS", tmp_path / "absent" / "default.pth")
     with pytest.raises(WeightsError, match="no weights file.*zeroshot.pth"):
-        StereoEngine(device="cpu")
-    engine = StereoEngine(device="cpu", allow_random_weights=True, iterations=1)
+        StereoEngine(device="cpu", backend="torch", precision="fp32")
+    engine = StereoEngine(device="cpu", backend="torch", precision="fp32",
+                          allow_random_weights=True, iterations=1)
     assert np.isfinite(engine.infer(*_pair()).disparity).any()
 
 
@@ -150,7 +169,8 @@ def test_bundled_default_weights_ship_as_fp16_and_load_when_weights_is_empty():
     floats = [t for t in state.values() if t.is_floating_point()]
     assert floats and all(t.dtype == torch.float16 for t in floats)
     for empty in (None, ""):
-        result = StereoEngine(weights=empty, device="cpu", iterations=1).infer(*_pair())
+        result = StereoEngine(weights=empty, device="cpu", backend="torch", precision="fp32",
+                              iterations=1).infer(*_pair())
         assert result.disparity.shape == (64, 96)
         assert np.isfinite(result.disparity).mean() > 0.5
 
@@ -183,7 +203,7 @@ def _expected_input(rgb):
 
 def test_padding_is_top_right_replicate_and_cropped_back():
     stub = KnownDisparity(_known_map(96, 320))
-    engine = StereoEngine.from_model(stub, device="cpu")
+    engine = StereoEngine.from_model(stub, device="cpu", backend="torch", precision="fp32")
     left, right = _pair(70, 300)
     result = engine.infer(left, right)
     seen = stub.seen[-1][0].permute(1, 2, 0).numpy()
@@ -203,7 +223,7 @@ def test_padding_is_top_right_replicate_and_cropped_back():
 def test_max_disparity_above_192_and_network_scale_downscale_and_rescale(settings, size, padded,
                                                                          scale):
     stub = KnownDisparity(_known_map(256, 256))
-    engine = StereoEngine.from_model(stub, device="cpu", **settings)
+    engine = StereoEngine.from_model(stub, device="cpu", backend="torch", **settings)
     left, right = _pair(120, 400)
     result = engine.infer(left, right)
     assert result.network_size == size and result.scale == pytest.approx(scale)
@@ -222,7 +242,8 @@ def test_max_disparity_above_192_and_network_scale_downscale_and_rescale(setting
 
 def test_max_disparity_below_192_marks_larger_disparities_nan():
     stub = KnownDisparity(_known_map(64, 96))
-    engine = StereoEngine.from_model(stub, device="cpu", max_disparity=40)
+    engine = StereoEngine.from_model(stub, device="cpu", backend="torch", precision="fp32",
+                                     max_disparity=40)
     result = engine.infer(*_pair(64, 96))
     beyond = stub.values > 40
     assert 0 < beyond.mean() < 1
@@ -252,7 +273,8 @@ def test_guided_upsampling_keeps_a_depth_edge_on_the_image_edge():
     flat = guided_upsample(torch.full((1, 1, 32, 48), 7.0), small, left)
     np.testing.assert_allclose(flat.numpy(), 7.0, atol=1e-3)
     stub = KnownDisparity(np.full((64, 64), 12.0, np.float32))
-    engine = StereoEngine.from_model(stub, device="cpu", network_scale=0.5,
+    engine = StereoEngine.from_model(stub, device="cpu", backend="torch", precision="fp32",
+                                     network_scale=0.5,
                                      scale_upsampling="guided")
     result = engine.infer(left, left)
     assert result.disparity.shape == (h, w) and result.network_size == (32, 48)
@@ -264,7 +286,8 @@ def test_confidence_ranks_pixels_by_error_on_the_bundled_sample():
     from wave_stereo_ros.offline.sgbm_comparison import load_motorcycle
 
     sample = load_motorcycle()
-    result = StereoEngine(device="cpu").infer(sample.left_rgb, sample.right_rgb)
+    result = StereoEngine(device="cpu", backend="torch", precision="fp32").infer(sample.left_rgb,
+                          sample.right_rgb)
     known = np.isfinite(sample.disparity) & np.isfinite(result.disparity)
     error = np.abs(result.disparity - sample.disparity)[known]
     confidence = result.confidence[known]
@@ -275,3 +298,25 @@ def test_confidence_ranks_pixels_by_error_on_the_bundled_sample():
     # Measured with the bundled weights: bad-3 13.6 % against 19.9 %, EPE 2.07 against 3.49 px.
     assert bad3[0] < bad3[1] - 5, bad3
     assert epe[0] < epe[1] - 0.8, epe
+
+
+def test_weights_names_the_bundled_files_and_a_path_is_a_file(tmp_path, monkeypatch):
+    folder = engine_module.WEIGHTS_DIR
+    assert engine_module.weights_path("") == engine_module.weights_path(None) == (
+        engine_module.DEFAULT_WEIGHTS) == engine_module.weights_path("default") == (
+        folder / "default.pth")
+    assert engine_module.weights_path("compact") == folder / "compact.pth"
+    assert engine_module.weights_path("runs/x/last.pth") == Path("runs/x/last.pth")
+    assert engine_module.weights_path("./compact") == Path("compact")
+    # A name whose file is missing is the same clear error as a missing path.
+    monkeypatch.setattr(engine_module, "WEIGHTS_DIR", tmp_path)
+    with pytest.raises(WeightsError, match=f"no weights file at {tmp_path / 'compact.pth'}"):
+        StereoEngine(weights="compact", device="cpu", backend="torch", precision="fp32")
+    compact = fill_deterministic(WaveStereo(variant_config("compact")))
+    save_checkpoint(tmp_path / "compact.pth", compact)
+    by_name = StereoEngine(weights="compact", device="cpu", backend="torch", precision="fp32",
+                           iterations=1).infer(*_pair())
+    built = StereoEngine.from_model(compact, device="cpu", backend="torch", precision="fp32",
+                                    iterations=1).infer(*_pair())
+    assert np.isfinite(by_name.disparity).mean() > 0.5
+    np.testing.assert_allclose(by_name.disparity, built.disparity, atol=1e-2, equal_nan=True)

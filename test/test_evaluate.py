@@ -207,14 +207,17 @@ def test_write_figure_draws_the_title_and_a_colour_bar_labelled_in_the_unit(tmp_
     assert png.shape[1] > rgb.shape[1] + 40 and png.shape[0] > rgb.shape[0]
 
 
-def test_real_network_replayed_from_the_command_line_scores_a_known_shift(tmp_path, capsys):
+def test_real_network_replayed_from_the_command_line_scores_a_known_shift(tmp_path, capsys,
+                                                                          auto_choice_on_cpu):
     # replay_bag.main builds its own engine here: the real StereoEngine, bundled weights.
     frames = 3
     input_bag = write_shifted_pair_bag(tmp_path / "in", frames)
     assert replay_bag.main([str(input_bag), str(tmp_path / "out"), "--device", "cpu",
                             "--iterations", "2"]) == 0
     printed = capsys.readouterr()
-    assert "replay_bag: engine on cpu (fp32)" in printed.err
+    chosen = auto_choice_on_cpu
+    assert (f"replay_bag: engine on {chosen.device} ({chosen.precision}) "
+            f"[{chosen.reason}]") in printed.err
     assert (f"pairs: read {frames}, paired {frames}, processed {frames}, skipped 0; "
             "messages rejected 0") in printed.out
     assert evaluate.main([str(tmp_path / "out"), "--gt-topic", "/stereo/gt/disparity",
@@ -233,7 +236,7 @@ def test_real_network_replayed_from_the_command_line_scores_a_known_shift(tmp_pa
     # offset taken out for the DisparityImage was put back.
     from wave_stereo_ros.inference import StereoEngine
 
-    engine = StereoEngine(device="cpu", iterations=2)
+    engine = StereoEngine(device="cpu", backend="torch", precision="fp32", iterations=2)
     errors = []
     for index in range(frames):
         left, right, gt = shifted_pair(index)

@@ -98,7 +98,8 @@ def cache(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def torch_result(parity_model, fixture):
-    engine = StereoEngine.from_model(parity_model, device="cpu", iterations=8)
+    engine = StereoEngine.from_model(parity_model, device="cpu", backend="torch",
+                                     precision="fp32", iterations=8)
     return engine.infer(fixture["left_rgb"], fixture["right_rgb"])
 
 

@@ -10,6 +10,7 @@ only shapes and settings matter.
 """
 
 import contextlib
+import logging
 import threading
 import time
 
@@ -111,8 +112,8 @@ class StubEngine:
 
     def __init__(self, weights, device, precision, backend, backend_device, **settings):
         self.device = 'stub' if device == 'auto' else device
-        self.precision = precision
-        self.backend = backend
+        self.precision = 'fp32' if precision == 'auto' else precision  # as a CPU without bf16
+        self.backend = 'stub' if backend == 'auto' else backend
         self.settings = settings  # the run-time ones: iterations, max_disparity, ...
         self.delay_s = 0.0
         self.gate = threading.Event()  # cleared: infer waits until the test sets it
@@ -942,12 +943,14 @@ def test_overload_drops_stale_sets_keeps_latency_bounded_and_reports_drops(harne
     assert status['device'] == 'stub'
 
 
-def test_real_engine_with_random_weights_runs_in_the_node(monkeypatch, tmp_path, caplog):
+def test_real_engine_with_random_weights_runs_in_the_node(monkeypatch, tmp_path, caplog,
+                                                          auto_choice_on_cpu):
     inference = pytest.importorskip('wave_stereo_ros.inference')
     if not hasattr(inference, 'StereoEngine'):
         pytest.fail('wave_stereo_ros.inference.StereoEngine is missing')
     # As on a checkout without the bundled file, so weights='' falls back to random ones.
     monkeypatch.setattr(inference.engine, 'DEFAULT_WEIGHTS', tmp_path / 'absent.pth')
+    caplog.set_level(logging.INFO, logger='wave_stereo_ros.inference.engine')
 
     def random_engine(**arguments):
         return inference.StereoEngine(**arguments, allow_random_weights=True)
@@ -960,7 +963,11 @@ def test_real_engine_with_random_weights_runs_in_the_node(monkeypatch, tmp_path,
         stamp, disparity = harness.frame(left=left, right=right, timeout=60.0)
         assert (disparity.image.height, disparity.image.width) == (64, 96)
         info = harness.sink.wait_stamped('stereo_node/inference_info', stamp)
-        assert (info.iterations, info.device, info.precision) == (2, 'cpu', 'fp32')
+        # backend and precision are left at auto: the node runs what this machine reports.
+        chosen = auto_choice_on_cpu
+        assert (info.iterations, info.device, info.precision) == (2, chosen.device,
+                                                                  chosen.precision)
+        assert chosen.reason in caplog.text  # the engine logs why (the node's log: startup test)
         assert (info.network_height, info.network_width) == (64, 96)
         harness.set_ok(iterations=1)
         stamp, _ = harness.frame(left=left, right=right, timeout=60.0)

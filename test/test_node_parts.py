@@ -1,5 +1,6 @@
 """The node's pure-Python parts: newest-set handoff, statistics, callback guard, parameters."""
 
+import logging
 import threading
 import time
 
@@ -8,6 +9,7 @@ import pytest
 from wave_stereo_ros.ros.callback_guard import CallbackGuard
 from wave_stereo_ros.ros.frame_stats import FrameStats
 from wave_stereo_ros.ros.latest_slot import LatestSlot
+from wave_stereo_ros.ros.package_logging import forward_package_logs, stop_forwarding
 from wave_stereo_ros.ros.parameters import DEFAULTS, PARAMETERS, cross_check, engine_arguments
 
 
@@ -88,7 +90,7 @@ def test_parameter_table_matches_the_issue_list():
     assert (scale.floating_point_range[0].from_value, scale.floating_point_range[0].to_value) == (
         0.05, 1.0)
     backend = next(spec for spec in PARAMETERS if spec.name == 'backend').descriptor()
-    assert backend.additional_constraints == 'one of: torch, onnxruntime, openvino'
+    assert backend.additional_constraints == 'one of: auto, torch, onnxruntime, openvino'
     assert DEFAULTS['iterations'] == 8 and DEFAULTS['pgcp_every'] == 3
 
 
@@ -97,9 +99,9 @@ def test_cross_check_and_engine_arguments():
     reason = cross_check({**DEFAULTS, 'point_cloud.min_depth': 5.0, 'point_cloud.max_depth': 5.0})
     assert 'min_depth (5.0) must be smaller than point_cloud.max_depth (5.0)' in reason
     assert cross_check({**DEFAULTS, 'backend': 'tensorflow'}) == (
-        "backend must be one of torch, onnxruntime, openvino, got 'tensorflow'")
+        "backend must be one of auto, torch, onnxruntime, openvino, got 'tensorflow'")
     assert engine_arguments(DEFAULTS) == {
-        'weights': '', 'device': 'auto', 'precision': 'fp32', 'backend': 'torch',
+        'weights': '', 'device': 'auto', 'precision': 'auto', 'backend': 'auto',
         'backend_device': '', 'iterations': 8, 'max_disparity': 192, 'pgcp_every': 3,
         'upsample_mode': 'consistency_guided', 'network_scale': 1.0,
         'scale_upsampling': 'bilinear'}
@@ -119,7 +121,7 @@ def test_command_line_flags_come_from_the_same_table_with_its_ranges(capsys):
                       'network_scale': 0.5, 'backend': 'openvino', 'point_cloud.max_depth': 20.0}
     for argv, text in ((['--iterations', '99'], 'iterations must be in 1..32, got 99'),
                        (['--network-scale', 'half'], "expected float, got 'half'"),
-                       (['--backend', 'tf'], 'backend must be one of torch, onnxruntime')):
+                       (['--backend', 'tf'], 'backend must be one of auto, torch, onnxruntime')):
         with pytest.raises(SystemExit):
             parser.parse_args(argv)
         assert text in capsys.readouterr().err
@@ -238,3 +240,36 @@ def test_the_executor_falls_back_where_stderr_is_no_file(monkeypatch):
         assert isinstance(create_executor(context), SingleThreadedExecutor)
     finally:
         rclpy.try_shutdown(context=context)
+
+
+class RecordingRosLogger:
+    """Stands in for a node's rclpy logger: keeps (severity, message) pairs."""
+
+    def __init__(self):
+        self.lines = []
+
+    def info(self, message):
+        self.lines.append(('info', message))
+
+    def warning(self, message):
+        self.lines.append(('warning', message))
+
+    def error(self, message):
+        self.lines.append(('error', message))
+
+
+def test_the_packages_python_logs_reach_the_ros_log_until_forwarding_stops():
+    ros_logger = RecordingRosLogger()
+    handler = forward_package_logs(ros_logger)
+    engine_log = logging.getLogger('wave_stereo_ros.inference.engine')
+    try:
+        engine_log.info('backend auto: openvino on the CPU')
+        engine_log.warning('running with seeded random weights')
+        engine_log.error('export failed')
+        logging.getLogger('elsewhere').warning('not ours')
+    finally:
+        stop_forwarding(handler)
+    engine_log.info('after the node is gone')
+    assert ros_logger.lines == [('info', 'backend auto: openvino on the CPU'),
+                                ('warning', 'running with seeded random weights'),
+                                ('error', 'export failed')]

@@ -49,7 +49,8 @@ def test_help_lists_topics_and_parameters(spawn, ros_executable):
         assert text in output
 
 
-def test_good_start_runs_until_sigint_and_exits_cleanly(spawn, ros_executable, tmp_path):
+def test_good_start_runs_until_sigint_and_exits_cleanly(spawn, ros_executable, tmp_path,
+                                                        auto_choice_on_cpu):
     torch = pytest.importorskip('torch')
     from wave_stereo_ros.model import WaveStereo, WaveStereoConfig, save_checkpoint
 
@@ -60,11 +61,13 @@ def test_good_start_runs_until_sigint_and_exits_cleanly(spawn, ros_executable, t
                    '-p', f'weights:={weights}', '-p', 'device:=cpu', '-r', '__ns:=/startup'],
                   name='stereo_node_good', env={'RMW_FASTRTPS_PUBLICATION_MODE': None})
     deadline = time.monotonic() + 120.0
-    while 'ready: engine on cpu (fp32)' not in child.output():
+    chosen = auto_choice_on_cpu
+    while f'ready: engine on {chosen.device} ({chosen.precision})' not in child.output():
         assert child.process.poll() is None, child.output()
         assert time.monotonic() < deadline, child.output()
         time.sleep(0.2)
     assert 'Fast DDS publication mode: ASYNCHRONOUS (RMW_FASTRTPS_PUBLICATION_MODE)' in (
         child.output())
+    assert chosen.reason in child.output()  # the log says why auto chose it
     assert child.stop() == 0, child.output()
     assert 'Traceback' not in child.output()

@@ -92,7 +92,8 @@ def test_pgcp_is_not_a_no_op_with_these_weights(model, fixture, eight_iterations
 def test_engine_reproduces_release_through_a_checkpoint_file(model, fixture, tmp_path):
     path = tmp_path / "parity.pth"
     save_checkpoint(path, model)
-    engine = StereoEngine(weights=str(path), device="cpu", iterations=8)
+    engine = StereoEngine(weights=str(path), device="cpu", backend="torch", precision="fp32",
+                          iterations=8)
     result = engine.infer(fixture["left_rgb"], fixture["right_rgb"])
     reference = fixture["disp_consistency_guided_it8"]
     assert result.network_size == (160, 320) and result.scale == 1.0

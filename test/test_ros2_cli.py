@@ -27,7 +27,7 @@ START_S = 120.0
 
 def wait_ready(child):
     deadline = time.monotonic() + START_S
-    while 'ready: engine on cpu' not in child.output():
+    while 'ready: engine on ' not in child.output():
         assert child.process.poll() is None, child.output()
         assert time.monotonic() < deadline, child.output()
         time.sleep(0.2)

@@ -69,7 +69,8 @@ def test_export_writes_small_fp16_weights_the_engine_loads(tmp_path):
     assert all(v.dtype == torch.float16 for v in state.values() if v.is_floating_point())
     assert (tmp_path / "default.pth").stat().st_size <= 16 * 2**20
     assert meta["training"]["step"] == 7
-    engine = StereoEngine(weights=str(tmp_path / "default.pth"), device="cpu", iterations=1)
+    engine = StereoEngine(weights=str(tmp_path / "default.pth"), device="cpu", backend="torch",
+                          precision="fp32", iterations=1)
     pair = np.random.default_rng(0).integers(0, 255, (64, 96, 3), dtype=np.uint8)
     assert engine.infer(pair, pair).disparity.shape == (64, 96)
     scores = {"wave_stereo": [dict(bad1=90.0, bad2=80.0, bad3=70.0, epe=9.0, density=100.0,

@@ -32,7 +32,7 @@ def test_full_is_the_released_configuration_and_variants_are_fresh_copies():
     assert variant_config("full") == WaveStereoConfig()
     compact = variant_config("compact")
     compact.hidden_dim = 8
-    assert variant_config("compact").hidden_dim == 32
+    assert variant_config("compact").hidden_dim == 24
     with pytest.raises(ValueError, match="unknown WAVE-Stereo variant 'tiny'; known: full, "
                                          "compact"):
         variant_config("tiny")
@@ -46,10 +46,14 @@ def test_compact_has_every_component_under_the_same_names_at_a_fraction_of_the_c
     assert ({n for n, _ in full.update_block.named_children()}
             == {n for n, _ in compact.update_block.named_children()}
             == {"encoder", "gru", "transformer", "disp_head", "mask_feat_4"})
-    # The backbone and the cost aggregation are the full network's, tensor for tensor.
-    shared = {k: v.shape for k, v in full.state_dict().items()
-              if k.startswith(("backbone.", "cost_agg."))}
-    assert {k: v.shape for k, v in compact.state_dict().items() if k in shared} == shared
+    # The backbone is the full network's, tensor for tensor; the cost aggregation is the
+    # full one's with fewer blocks.
+    def shapes(model, prefix):
+        return {k: v.shape for k, v in model.state_dict().items() if k.startswith(prefix)}
+
+    assert shapes(compact, "backbone.") == shapes(full, "backbone.")
+    full_aggregation = shapes(full, "cost_agg.")
+    assert shapes(compact, "cost_agg.").items() < full_aggregation.items()
     # Per iteration at 1/4 resolution, and before the first, the compact one does far less.
     full_1, full_2 = _macs(full, 64, 96, 1), _macs(full, 64, 96, 2)
     small_1, small_2 = _macs(compact, 64, 96, 1), _macs(compact, 64, 96, 2)

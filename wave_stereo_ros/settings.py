@@ -61,10 +61,12 @@ def choice_problem(name: str, choices: Sequence[str], value) -> Optional[str]:
 ENGINE = (
     Setting("device", "auto", "torch backend: auto, cpu, cuda or cuda:N "
             "(other backends pre/post-process on the CPU).", False),
-    Setting("precision", "fp32", "fp32, fp16 (CUDA, TensorRT, OpenVINO GPU/NPU) or bf16 "
-            "(CPU; torch, OpenVINO).", False, ("fp32", "fp16", "bf16")),
-    Setting("backend", "torch", "Inference runtime: torch, onnxruntime or openvino.",
-            False, BACKENDS),
+    Setting("precision", "auto", "auto (the fastest this machine reports: bf16 on a CUDA GPU "
+            "that has it and on CPUs whose OpenVINO reports BF16, else fp32), fp32, fp16 (CUDA, "
+            "TensorRT, OpenVINO GPU/NPU) or bf16 (CPU; torch, OpenVINO).", False,
+            ("auto", "fp32", "fp16", "bf16")),
+    Setting("backend", "auto", "Inference runtime: auto (torch on a CUDA GPU, else OpenVINO "
+            "on the CPU), torch, onnxruntime or openvino.", False, ("auto",) + BACKENDS),
     Setting("backend_device", "", "Device of the onnxruntime/openvino backend: "
             "onnxruntime cpu, cuda[:N] or tensorrt[:N]; openvino CPU, GPU[.N] or NPU; "
             "empty = cpu / CPU.", False),

@@ -68,6 +68,9 @@ class ExportedBackend:
         """Disparity and confidence mass for one padded pair."""
         runner = self.compiled.get(settings)
         if runner is None:
+            log.info("%s: first frame at network size %dx%d, %d iterations: exporting (or "
+                     "reading the cache) and compiling, which takes seconds once",
+                     type(self).__name__, settings.height, settings.width, settings.iterations)
             path, exported = cached_export(self.model, settings, self.cache)
             self.exports += exported
             log.info("%s %s model %s", "exported" if exported else "reusing cached",

@@ -1,9 +1,10 @@
-"""Time the engine on one resolution: ``python -m wave_stereo_ros.inference.benchmark``.
+"""Time the torch engine on one resolution: ``python -m wave_stereo_ros.inference.benchmark``.
 
-Prints the median and minimum latency, CPU time, peak memory and a per-stage breakdown
-of the network in the layout of the paper's runtime table. On the CPU it also prints the
-network's multiply-accumulates per second next to a plain matrix product's on the same
-cores, so numbers taken on a loaded or different machine can be compared. Without
+The torch backend always, since the breakdown profiles its module tree (``benchmark``
+compares the backends). Prints the median and minimum latency, CPU time, peak memory and a
+per-stage breakdown of the network in the layout of the paper's runtime table. On the CPU it
+also prints the network's multiply-accumulates per second next to a plain matrix product's on
+the same cores, so numbers taken on a loaded or different machine can be compared. Without
 ``--weights`` it uses the bundled default weights, or seeded random ones when there are
 none (speed does not depend on the weights' values).
 """
@@ -95,7 +96,8 @@ def main(argv=None):
     if args.threads:
         torch.set_num_threads(args.threads)
     engine = StereoEngine(weights=args.weights, device=args.device, precision=args.precision,
-                          iterations=args.iterations, allow_random_weights=True)
+                          backend="torch", iterations=args.iterations,
+                          allow_random_weights=True)
     left, right = stereo_pair(args.height, args.width)
     for _ in range(args.warmup):
         engine.infer(left, right)

@@ -9,6 +9,8 @@ parity check, the tests' capability skips and the automatic backend choice all a
 import functools
 from typing import Optional, Tuple
 
+from .runtime_choice import Machine
+
 # OpenVINO's capability name of each precision the openvino backend runs.
 OPENVINO_CAPABILITY = {"fp32": "FP32", "bf16": "BF16", "fp16": "FP16"}
 # ONNX Runtime's execution provider of each onnxruntime backend_device kind.
@@ -82,3 +84,13 @@ def torch_bf16_note() -> Optional[str]:
         return None
     return (f"torch bf16 is emulated on this CPU (oneDNN reports no bf16 kernels; torch "
             f"dispatches {torch_cpu_capability()}): it runs, slower than fp32")
+
+
+def this_machine() -> Machine:
+    """Describe this machine as :func:`.runtime_choice.choose_runtime` needs it."""
+    import torch
+
+    if not torch.cuda.is_available():
+        return Machine(openvino_cpu=openvino_capabilities("CPU"))
+    return Machine(cuda_gpu=torch.cuda.get_device_name(), cuda_bf16=torch.cuda.is_bf16_supported(),
+                   openvino_cpu=openvino_capabilities("CPU"))

@@ -21,6 +21,7 @@ from ..model.config import validate_iterations, validate_runtime
 from ..model.precision import resize_fp32
 from ..settings import BACKENDS, DEFAULTS, RUNTIME_ENGINE_SETTINGS, SCALE_UPSAMPLINGS
 from .backends import OnnxRuntimeBackend, OpenVinoBackend, TorchBackend
+from .capabilities import this_machine
 from .confidence import confidence_map
 from .device import resolve_device, resolve_precision
 from .errors import WeightsError
@@ -28,11 +29,15 @@ from .export import ExportSettings, cache_root
 from .fusion import fold_batchnorm
 from .preprocess import crop_padding, padding_for, resize_pair, validate_pair
 from .result import StereoResult
+from .runtime_choice import AUTO, choose_runtime
 from .scale_upsampling import guided_upsample
 
 log = logging.getLogger(__name__)
 
-DEFAULT_WEIGHTS = Path(__file__).resolve().parents[1] / "weights" / "default.pth"
+WEIGHTS_DIR = Path(__file__).resolve().parents[1] / "weights"
+DEFAULT_WEIGHTS = WEIGHTS_DIR / "default.pth"
+BUNDLED_WEIGHTS = {"default": "default.pth", "compact": "compact.pth"}
+"""Names that ``weights`` accepts for the files in ``WEIGHTS_DIR`` (empty = default)."""
 WEIGHTS_HELP = (
     "download the authors' released zeroshot.pth (https://github.com/yamanoko-do/WAVE-Stereo) "
     "and pass its path as weights=..., or train weights with wave_stereo_ros.training, "
@@ -64,9 +69,10 @@ class StereoEngine:
     ``openvino`` (on ``backend_device``; pre/post-processing on the CPU), all returning the
     same :class:`StereoResult`. Defaults of every setting: :mod:`wave_stereo_ros.settings`.
 
-    Weights: a checkpoint path, or ``None``/``""`` for the bundled
-    ``wave_stereo_ros/weights/default.pth``. Only when no file is found and
-    ``allow_random_weights=True`` does it run on seeded random weights (logged as a warning).
+    Weights: a checkpoint path, or a bundled file by name (:data:`BUNDLED_WEIGHTS`:
+    ``"default"``, also ``None``/``""``, and ``"compact"``, the CPU-sized variant). Only
+    when no file is found for an empty ``weights`` and ``allow_random_weights=True`` does
+    it run on seeded random weights (logged as a warning).
 
     Confidence: see :func:`.confidence.confidence_mass` (cost-volume mass near the answer).
     ``result.timings_ms`` has ``preprocess``, ``network``, ``postprocess``, ``total``.
@@ -91,6 +97,12 @@ class StereoEngine:
         """
         if model is not None and weights:
             raise ValueError("pass either weights (a file) or model (a built network), not both")
+        self.runtime_choice = ""
+        if AUTO in (backend, precision):
+            choice = choose_runtime(this_machine(), backend, precision, device, backend_device)
+            backend, precision, self.runtime_choice = (choice.backend, choice.precision,
+                                                       choice.reason)
+            log.info("%s", choice.reason)
         if backend not in BACKENDS:
             raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
         if backend == "torch" and backend_device:
@@ -248,9 +260,21 @@ class StereoEngine:
                         "postprocess": 1e3 * (end - t_post), "total": 1e3 * (end - start)})
 
 
+def weights_path(weights) -> Path:
+    """Resolve ``weights``: empty or ``default``, ``compact`` (bundled files), else a path.
+
+    A file that happens to be called ``compact`` in the working folder is ``./compact``.
+    """
+    if not weights or weights == "default":
+        return DEFAULT_WEIGHTS
+    if weights in BUNDLED_WEIGHTS:
+        return WEIGHTS_DIR / BUNDLED_WEIGHTS[weights]
+    return Path(weights)
+
+
 def load_network(weights, allow_random_weights: bool):
     """Return (inference-ready network with BatchNorm folded, weights path or None if random)."""
-    path = Path(weights) if weights else DEFAULT_WEIGHTS
+    path = weights_path(weights)
     if not path.is_file():
         if weights or not allow_random_weights:
             raise WeightsError(f"no weights file at {path}: {WEIGHTS_HELP}")

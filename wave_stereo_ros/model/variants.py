@@ -14,8 +14,9 @@ from .config import WaveStereoConfig
 VARIANTS: Dict[str, WaveStereoConfig] = {
     "full": WaveStereoConfig(),
     "compact": WaveStereoConfig(
-        variant="compact", hidden_dim=32, encoder_dim=24, encoder_fused_dim=48, head_dim=32,
-        hnet_dim=32, context_dim=48, mask_dim=16, upsample_dims=(16, 32, 8), tf_dim=64),
+        variant="compact", aggregation_blocks=(1, 1, 2), hidden_dim=24, encoder_dim=16,
+        encoder_fused_dim=32, head_dim=24, hnet_dim=24, context_dim=24, mask_dim=16,
+        upsample_dims=(8, 16, 8), tf_dim=64),
 }
 
 

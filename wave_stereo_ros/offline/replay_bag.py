@@ -424,7 +424,9 @@ def main(argv=None) -> int:
     try:
         options = options_from_args(args)
         engine = build_engine(args)
-        print(f"replay_bag: engine on {engine.device} ({engine.precision})", file=sys.stderr)
+        choice = getattr(engine, "runtime_choice", "")  # what auto chose, and why
+        print(f"replay_bag: engine on {engine.device} ({engine.precision})"
+              + (f" [{choice}]" if choice else ""), file=sys.stderr)
         summary = replay(args.input_bag, args.output_bag, engine, options)
     except KeyboardInterrupt:
         print("replay_bag: interrupted before the replay started; nothing written.",

@@ -280,7 +280,7 @@ def _measure(client, options, node_process) -> None:
                 raise SystemExit(f'frame {frame} never came back')
         info = infos[stamp_ns]
         if frame == 0:
-            print(f'{options.width}x{options.height}, {options.backend} engine on '
+            print(f'{options.width}x{options.height}, {options.backend} backend, engine on '
                   f'{info.device} ({info.precision}), {options.iterations} iterations, '
                   f'network scale {options.network_scale:g}, '
                   f'weights {options.weights or "bundled default (random if absent)"}; '

@@ -52,7 +52,8 @@ class ParameterSpec:
 
 PARAMETERS = (
     ParameterSpec('weights', '',
-                  'Checkpoint path (.pth); empty loads the bundled default weights.'),
+                  'Checkpoint path (.pth), or a bundled set by name: default (also empty) or '
+                  'compact (the CPU-sized variant).'),
     *(ParameterSpec.of(setting) for setting in settings.ENGINE),
     ParameterSpec('approximate_sync', False,
                   'Pair inputs whose stamps differ by less than slop instead of exactly.'),

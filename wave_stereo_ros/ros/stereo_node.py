@@ -72,6 +72,7 @@ from .dds_profile import (
 from .executor import create_executor, spin_until_shutdown
 from .frame_stats import FrameStats
 from .latest_slot import LatestSlot
+from .package_logging import forward_package_logs, stop_forwarding
 from .parameters import (
     ENGINE_CONSTRUCTION,
     ENGINE_SETTINGS,
@@ -102,6 +103,12 @@ def build_engine(**arguments):
     return StereoEngine(**arguments)
 
 
+def describe_engine(engine) -> str:
+    """Name where the engine runs and in which precision, and why auto chose them."""
+    choice = getattr(engine, 'runtime_choice', '')
+    return f'on {engine.device} ({engine.precision})' + (f' [{choice}]' if choice else '')
+
+
 class StereoNode(Node):
     """The stereo_node ROS 2 node; `engine_factory(**engine_arguments)` builds the engine."""
 
@@ -120,7 +127,12 @@ class StereoNode(Node):
             raise ValueError(problem)
         self._settings: Dict[str, Any] = settings
         self._engine_factory = engine_factory
-        self._engine = engine_factory(**engine_arguments(settings))
+        self._log_forwarding = forward_package_logs(self.get_logger())
+        try:
+            self._engine = engine_factory(**engine_arguments(settings))
+        except Exception:
+            stop_forwarding(self._log_forwarding)
+            raise
         self._serving = {name: settings[name] for name in ENGINE_CONSTRUCTION}
         self._target = self._serving  # what the serving engine, or the one being built, is
         self._builder: Optional[threading.Thread] = None
@@ -171,7 +183,7 @@ class StereoNode(Node):
         for worker in self._workers:
             worker.start()
         self.get_logger().info(
-            f'ready: engine on {self._engine.device} ({self._engine.precision}), '
+            f'ready: engine {describe_engine(self._engine)}, '
             f'{"approximate" if settings["approximate_sync"] else "exact"} sync via '
             f'{self._inputs.implementation}')
 
@@ -182,6 +194,7 @@ class StereoNode(Node):
 
     def destroy_node(self):
         """Stop the workers before the publishers they use disappear."""
+        stop_forwarding(self._log_forwarding)
         self._slot.close()
         for worker in self._workers:
             worker.join(WORKER_JOIN_TIMEOUT_S)
@@ -280,7 +293,7 @@ class StereoNode(Node):
         self._engine = engine  # the next frame takes it; the old one goes with the last
         self._serving = {name: arguments[name] for name in ENGINE_CONSTRUCTION}
         self.engine_state = 'ready'
-        self.get_logger().info(f'engine rebuilt: {engine.device} ({engine.precision})')
+        self.get_logger().info(f'engine rebuilt: {describe_engine(engine)}')
 
     # Workers ----------------------------------------------------------------------------
 
