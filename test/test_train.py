@@ -220,12 +220,15 @@ def test_select_checkpoint_prefers_the_trained_weights(tmp_path, capsys):
     torch.manual_seed(0)
     untrained = tmp_path / "untrained.pth"
     save_checkpoint(untrained, WaveStereo(WaveStereoConfig()))
-    assert select_checkpoint.main([str(untrained), str(DEFAULT_WEIGHTS), "--scenes", "2",
-                                   "--crop", "64", "128"]) == 0
-    lines = capsys.readouterr().out.splitlines()
-    bad3 = [float(line.split("bad-3 ")[1].split(" %")[0]) for line in lines[:2]]
-    assert bad3[1] < bad3[0] - 20, lines  # trained weights clearly beat random ones
-    assert lines[2].endswith(str(DEFAULT_WEIGHTS))
+    for iterations in (8, 2):  # the engine's default, and a profile's
+        assert select_checkpoint.main([str(untrained), str(DEFAULT_WEIGHTS), "--scenes", "2",
+                                       "--crop", "64", "128", "--iterations",
+                                       str(iterations)]) == 0
+        lines = capsys.readouterr().out.splitlines()
+        bad3 = [float(line.split("bad-3 ")[1].split(" %")[0]) for line in lines[:2]]
+        assert bad3[1] < bad3[0] - 20, lines  # trained weights clearly beat random ones
+        assert lines[2] == (f"best on 2 held-out 64x128 scenes at {iterations} iterations: "
+                            f"{DEFAULT_WEIGHTS}")
 
 
 def test_data_workers_start_after_opencv_has_run_threads_in_the_trainer(tmp_path):

@@ -3,8 +3,9 @@
 ``python -m wave_stereo_ros.training.select_checkpoint A.pth B.pth --scenes 32 --crop 192 384``
 
 The selection rule for the bundled weights: candidates are compared here, on scenes no
-training run draws (the validation seed), at the engine's default iterations, before any
-real pair is scored; the real Motorcycle pair is scored once, for the one chosen.
+training run draws (the validation seed), at the iterations they will run at (the engine's
+default, or a profile's with ``--iterations``), before any real pair is scored; the real
+Motorcycle pair is scored once, for the one chosen.
 """
 
 import argparse
@@ -15,18 +16,20 @@ from types import SimpleNamespace
 import torch
 
 from ..model import CheckpointError, model_from_checkpoint
+from ..settings import DEFAULTS
 from .train import validate
 
 SELECTION_SEED = 1000
 """The scenes of every comparison; validation adds the offset that keeps them out of training."""
 
 
-def score(checkpoint: Path, scenes: int, crop, device: torch.device):
+def score(checkpoint: Path, scenes: int, crop, device: torch.device,
+          iterations: int = DEFAULTS["iterations"]):
     """Return EPE, bad-1 and bad-3 of `checkpoint` on the selection scenes."""
     model, _ = model_from_checkpoint(checkpoint)
     model.float().to(device)
     return validate(model, SimpleNamespace(val_samples=scenes, seed=SELECTION_SEED), device,
-                    tuple(crop))
+                    tuple(crop), iterations)
 
 
 def main(argv=None) -> int:
@@ -36,12 +39,14 @@ def main(argv=None) -> int:
     parser.add_argument("--scenes", type=int, default=32)
     parser.add_argument("--crop", type=int, nargs=2, default=(192, 384), metavar=("H", "W"))
     parser.add_argument("--device", default="cpu")
+    parser.add_argument("--iterations", type=int, default=DEFAULTS["iterations"],
+                        help="GRU iterations the candidates run at")
     args = parser.parse_args(argv)
     rows = {}
     try:
         for checkpoint in args.checkpoints:
             rows[checkpoint] = score(checkpoint, args.scenes, args.crop,
-                                     torch.device(args.device))
+                                     torch.device(args.device), args.iterations)
             metrics = rows[checkpoint]
             print(f"{checkpoint}: EPE {metrics['epe']:.2f} px, bad-1 {metrics['bad1']:.1f} %, "
                   f"bad-3 {metrics['bad3']:.1f} %", flush=True)
@@ -49,7 +54,8 @@ def main(argv=None) -> int:
         print(f"select_checkpoint: error: {exc}", file=sys.stderr)
         return 1
     best = min(rows, key=lambda path: rows[path]["bad3"])
-    print(f"best on {args.scenes} held-out {args.crop[0]}x{args.crop[1]} scenes: {best}")
+    print(f"best on {args.scenes} held-out {args.crop[0]}x{args.crop[1]} scenes at "
+          f"{args.iterations} iterations: {best}")
     return 0
 
 

@@ -363,11 +363,12 @@ def batch_metrics(prediction: torch.Tensor, ground_truth, valid, max_disp) -> Di
 
 
 @torch.no_grad()
-def validate(model: WaveStereo, args, device, crop: Tuple[int, int]) -> Dict[str, float]:
+def validate(model: WaveStereo, args, device, crop: Tuple[int, int],
+             iterations: int = DEFAULTS["iterations"]) -> Dict[str, float]:
     """Score the model on held-out synthetic scenes (never on the Motorcycle check).
 
-    The scenes are cut to the crop in force; the network runs the engine's default number
-    of iterations, whatever --train-iters is, so the numbers match deployment.
+    The scenes are cut to the crop in force; the network runs ``iterations``, by default the
+    engine's, whatever --train-iters is, so the numbers match deployment.
     """
     crop_h, crop_w = crop
     scenes = SyntheticStereoDataset(args.val_samples, synthetic_config_for(crop),
@@ -381,7 +382,7 @@ def validate(model: WaveStereo, args, device, crop: Tuple[int, int]) -> Dict[str
         tensors = [torch.from_numpy(np.ascontiguousarray(v[window])).permute(2, 0, 1)[None]
                    for v in (left, right)]
         pred = model(network_input(tensors[0].to(device)), network_input(tensors[1].to(device)),
-                     iterations=DEFAULTS["iterations"])
+                     iterations=iterations)
         final = crop_padding(pred.disparity, padding_for(crop))
         counts = error_counts(final[0, 0].float().cpu().numpy(), disparity[window])
         total = counts if total is None else total + counts
