@@ -16,7 +16,7 @@ from typing import Dict
 import numpy as np
 import torch
 
-from .capabilities import ONNXRUNTIME_PROVIDERS, OPENVINO_CAPABILITY
+from .capabilities import ONNXRUNTIME_PROVIDERS, OPENVINO_CAPABILITY, openvino_capabilities
 from .confidence import confidence_mass
 from .export import INPUTS, OUTPUTS, ExportSettings, cached_export
 from .preprocess import normalize_and_pad
@@ -184,7 +184,7 @@ class OpenVinoBackend(ExportedBackend):
             raise ValueError(f"OpenVINO device {self.device!r} is not available on this machine "
                              f"(available: {', '.join(available)})")
         hint = _OV_HINTS.get(precision)
-        capabilities = self.core.get_property(self.device, "OPTIMIZATION_CAPABILITIES")
+        capabilities = openvino_capabilities(self.device)
         if hint is None or OPENVINO_CAPABILITY[precision] not in capabilities:
             raise ValueError(f"OpenVINO {self.device} cannot run {precision} (its capabilities: "
                              f"{', '.join(capabilities)})")

@@ -90,7 +90,7 @@ def this_machine() -> Machine:
     """Describe this machine as :func:`.runtime_choice.choose_runtime` needs it."""
     import torch
 
-    if not torch.cuda.is_available():
-        return Machine(openvino_cpu=openvino_capabilities("CPU"))
-    return Machine(cuda_gpu=torch.cuda.get_device_name(), cuda_bf16=torch.cuda.is_bf16_supported(),
+    cuda = torch.cuda.is_available()
+    return Machine(cuda_gpu=torch.cuda.get_device_name() if cuda else None,
+                   cuda_bf16=cuda and torch.cuda.is_bf16_supported(),
                    openvino_cpu=openvino_capabilities("CPU"))
