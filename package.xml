@@ -32,7 +32,7 @@
   <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-skimage</exec_depend>
-  <!-- torch, torchvision, timm and rosbags have no rosdep keys: install them with pip (README). -->
+  <!-- torch, torchvision, timm, rosbags and mcap have no rosdep keys: install them with pip (README). -->
 
   <test_depend>ament_cmake_pytest</test_depend>
   <test_depend>python3-pytest</test_depend>

@@ -38,7 +38,7 @@ setup(
         share_files('launch', '*.py'),
     ],
     install_requires=[
-        'numpy', 'opencv-python-headless', 'torch', 'timm', 'rosbags', 'pyyaml', 'tqdm',
+        'numpy', 'opencv-python-headless', 'torch', 'timm', 'rosbags', 'mcap', 'pyyaml', 'tqdm',
         'matplotlib', 'scikit-image', 'onnx', 'onnxruntime', 'openvino',
     ],
     extras_require={'test': ['pytest']},

@@ -14,6 +14,7 @@
     upsample_mode: "consistency_guided"   # or "standard"
     network_scale: 1.0        # 0.05..1: run the network on the pair scaled by this
     scale_upsampling: "bilinear"          # or "guided" (edge-aware, by the left image)
+    engine_failures_before_rebuild: 3     # 1..1000 failed frames in a row: ERROR, rebuild the engine
 
     # Input synchronisation and QoS.
     approximate_sync: false

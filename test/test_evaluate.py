@@ -168,7 +168,11 @@ def test_pictures_carry_the_frames_metrics_and_a_colour_bar_in_px(tmp_path, monk
     for index, name in enumerate(names):
         stem = f"{index:05d}_{name.replace('/', '_')}"
         (disparity, *d_rest), (error, *e_rest) = figures[2 * index:2 * index + 2]
-        assert (disparity.name, error.name) == (f"{stem}_disparity.png", f"{stem}_error.png")
+        # Drawn under a temporary name, renamed once on disk (a full disk leaves no half file).
+        assert (disparity.name, error.name) == (f".{stem}_disparity.partial.png",
+                                                f".{stem}_error.partial.png")
+        assert (tmp_path / "eval" / f"{stem}_disparity.png").is_file()
+        assert not disparity.exists()
         size, colour_map, value_range, unit, title = d_rest
         assert (colour_map, unit) == ("turbo", "disparity (px)")
         assert value_range == pytest.approx((60.125, 62.4375))
@@ -178,8 +182,9 @@ def test_pictures_carry_the_frames_metrics_and_a_colour_bar_in_px(tmp_path, monk
         assert value_range == (0.0, visualize.ERROR_SCALE_PX)
         assert title.split("\n") == [
             f"{name}: |prediction - ground truth| (white = hole, black = not scored)", scores]
-        for path in (disparity, error):
-            assert cv2.imread(str(path)).shape[1] > size[1] + 40  # the frame plus its bar
+        for kind in ("disparity", "error"):
+            picture = cv2.imread(str(tmp_path / "eval" / f"{stem}_{kind}.png"))
+            assert picture.shape[1] > size[1] + 40  # the frame plus its bar
 
 
 def test_write_figure_draws_the_title_and_a_colour_bar_labelled_in_the_unit(tmp_path,

@@ -3,21 +3,26 @@
 Stamps that ROS time cannot hold, bursts of unpaired future, past and duplicate stamps, a clock
 that goes back under use_sim_time, callbacks that raise, and a seeded fuzz stream of a few
 thousand malformed messages: the node must never end, stall or publish a non-finite field, and
-must answer every valid set that follows.
+must answer every valid set that follows. An engine that keeps failing is rebuilt.
 """
 
 import math
+import threading
 import time
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticStatus
 from rcl_interfaces.msg import Log
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy_harness import wait_until
 from rosgraph_msgs.msg import Clock
 from test_node import (
     SYNCHRONIZERS,
     Harness,
+    StubFactory,
     camera_info,
     cloud_array,
     disparity_array,
@@ -262,3 +267,117 @@ def test_fuzz_stream_of_malformed_messages_never_breaks_the_node(harness):
         assert int(status[f'skipped.{kind}']) > 0, kind
     assert all(math.isfinite(msg.f) and math.isfinite(msg.t) and math.isfinite(msg.min_disparity)
                and math.isfinite(msg.max_disparity) for msg in harness.sink.messages('disparity'))
+
+
+class RebuildFactory(StubFactory):
+    """A StubFactory that notes the thread of every build and refuses builds on demand."""
+
+    def __init__(self):
+        super().__init__()
+        self.threads = []
+        self.refusal = None
+
+    def __call__(self, **arguments):
+        self.threads.append(threading.current_thread().name)
+        if self.refusal is not None:
+            raise self.refusal
+        return super().__call__(**arguments)
+
+
+def engine_status(harness, predicate, since):
+    """Return the node's first /diagnostics status after `since` that satisfies `predicate`.
+
+    It has the status's level and message, and its values as a dict.
+    """
+    def matching():
+        for msg in harness.sink.messages('/diagnostics'):
+            status = msg.status[0]
+            if (msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9 > since
+                    and status.name.startswith('/rebuild/stereo_node:')):
+                status = SimpleNamespace(
+                    level=status.level, message=status.message,
+                    values={value.key: value.value for value in status.values})
+                if predicate(status):
+                    return status
+        return None
+
+    return wait_until(matching, what='matching diagnostics')
+
+
+def fail_frames(harness, count):
+    """Send `count` sets, one at a time, each of which the engine fails."""
+    for _ in range(count):
+        failed = harness.node._stats.problems_by_kind().get('inference', 0)
+        harness.send()
+        wait_until(lambda: harness.node._stats.problems_by_kind().get('inference', 0) > failed,
+                   what='the failed frame to be counted')
+
+
+def test_an_engine_that_keeps_failing_is_rebuilt_and_the_node_recovers(monkeypatch):
+    k = 2
+    monkeypatch.setattr(stereo_node, 'RECENT_ERROR_S', 1.0)  # WARN gives way to OK soon
+    factory = RebuildFactory()
+    harness = Harness(factory, namespace='/rebuild', reliable_qos=True, max_disparity=16,
+                      engine_failures_before_rebuild=k)
+    lines = []
+    rosout = harness.sink.node.create_subscription(Log, '/rosout', lines.append, RELIABLE)
+    try:
+        for value in (0, 1001):
+            result, = harness.set(engine_failures_before_rebuild=value)
+            assert not result.successful and 'out of range' in result.reason
+        harness.frame()
+        broken = factory.current
+        broken.error = RuntimeError('injected: device lost')
+        factory.gate.clear()  # the rebuild waits, so that the test sees it under way
+        since = time.time()
+        fail_frames(harness, k)
+        wait_until(lambda: factory.waiting, what='the rebuild to start')
+        assert factory.threads == ['MainThread', 'stereo_engine_builder']
+        status = engine_status(harness, lambda s: s.level == DiagnosticStatus.ERROR, since)
+        assert f'failed {k} times in a row and is being rebuilt' in status.message
+        assert 'RuntimeError): injected: device lost' in status.message
+        assert status.values['consecutive_engine_failures'] == str(k)
+        assert status.values['engine_rebuilds'] == '1'
+        assert status.values['skipped.inference'] == str(k)
+        assert status.values['engine_state'].startswith('rebuilding the engine')
+        logged = wait_until(lambda: [line.msg for line in lines if line.level == Log.ERROR
+                                     and 'rebuilding it' in line.msg], what='the error log')
+        assert f'failed {k} times in a row' in logged[0] and 'backend' in logged[0]
+
+        since = time.time()
+        fail_frames(harness, 1)  # while the rebuild runs: no second one
+        assert factory.threads == ['MainThread', 'stereo_engine_builder']
+        status = engine_status(harness, lambda s: s.level == DiagnosticStatus.ERROR, since)
+        assert status.values['consecutive_engine_failures'] == str(k + 1)
+        factory.gate.set()
+        wait_until(lambda: harness.node._engine is not broken, what='the rebuilt engine')
+        assert harness.node.engine_state == 'ready' and len(factory.engines) == 2
+
+        since = time.time()
+        harness.frame()  # the rebuilt engine answers
+        status = engine_status(harness, lambda s: s.level != DiagnosticStatus.ERROR, since)
+        assert status.values['consecutive_engine_failures'] == '0'
+        status = engine_status(harness, lambda s: s.level == DiagnosticStatus.OK, since)
+        assert status.message == 'running' and status.values['engine_rebuilds'] == '1'
+
+        # A rebuild that fails keeps the failing engine; the next k failures try again.
+        rebuilt = factory.current
+        rebuilt.error = RuntimeError('injected: device lost again')
+        factory.refusal = RuntimeError('injected: no device')
+        since = time.time()
+        fail_frames(harness, k)
+        wait_until(lambda: not harness.node._building(), what='the rebuild to fail')
+        assert len(factory.threads) == 3 and harness.node._engine is rebuilt
+        status = engine_status(harness, lambda s: 'build failed' in s.message, since)
+        assert status.level == DiagnosticStatus.ERROR
+        assert 'injected: no device' in status.values['engine_state']
+        factory.refusal = None
+        fail_frames(harness, k - 1)
+        assert len(factory.threads) == 3
+        fail_frames(harness, 1)
+        wait_until(lambda: harness.node._engine is not rebuilt, what='the third engine')
+        assert harness.node._engine_rebuilds == 3 and len(factory.engines) == 3
+        harness.frame()
+    finally:
+        harness.sink.node.destroy_subscription(rosout)
+        harness.close()

@@ -5,31 +5,42 @@ the real generated message classes; type hashes are checked against the ones ros
 into the installed ``share/<package>/msg/*.json`` files, which is what ``ros2 bag`` compares.
 """
 
+import errno
+import io
 import json
 import os
 import sys
+import threading
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
+from mcap.writer import CompressionType, Writer
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 from std_msgs.msg import String
 from stereo_msgs.msg import DisparityImage
 from test_datasets import CX_LEFT, CX_RIGHT, HEIGHT, WIDTH, texture
-from test_evaluate import ErrorPatternEngine
+from test_evaluate import ErrorPatternEngine, write_shifted_pair_bag
 
 from wave_stereo_ros.msg import StereoInferenceInfo
-from wave_stereo_ros.offline import replay_bag
+from wave_stereo_ros.offline import evaluate, replay_bag
 from wave_stereo_ros.offline.dataset_to_bag import camera_info, write_sample
 from wave_stereo_ros.offline.datasets._common import finish_sample
 from wave_stereo_ros.offline.replay_bag import ReplayOptions, replay
-from wave_stereo_ros.pipeline.bagio import BagError, BagWriter, open_reader, read_messages
+from wave_stereo_ros.pipeline.bagio import (
+    TRUNCATED_INPUT_STATUS,
+    BagError,
+    BagWriter,
+    open_reader,
+    read_messages,
+    truncation,
+)
 from wave_stereo_ros.pipeline.image_codec import image_message
 from wave_stereo_ros.pipeline.outputs import header
-from wave_stereo_ros.pipeline.typestore import deserialize
+from wave_stereo_ros.pipeline.typestore import IMAGE, deserialize
 from wave_stereo_ros.ros.fuzz_inputs import FuzzInputs
 
 REPO = Path(__file__).resolve().parents[1]
@@ -307,8 +318,8 @@ def test_a_bag_of_hostile_messages_is_replayed_to_the_end_with_every_valid_pair(
 
 CHILD = """
 import sys, time
-from test_evaluate import ErrorPatternEngine
-from wave_stereo_ros.offline import replay_bag
+from test_evaluate import ErrorPatternEngine, write_shifted_pair_bag
+from wave_stereo_ros.offline import evaluate, replay_bag
 
 class Slow(ErrorPatternEngine):
     def infer(self, left, right, color_order="rgb"):
@@ -360,15 +371,6 @@ def test_missing_topic_wrong_type_and_corrupt_bag_fail_clearly(tmp_path, capsys)
     with pytest.raises(BagError, match="cannot open as a rosbag2 bag"):
         replay(garbage, tmp_path / "d", ErrorPatternEngine())
 
-    truncated = write_input_bag(tmp_path / "trunc", 4)
-    mcap = next(truncated.glob("*.mcap"))
-    mcap.write_bytes(mcap.read_bytes()[: mcap.stat().st_size // 2])
-    try:  # depending on where the cut falls, opening fails or reading fails mid-run
-        message = replay(truncated, tmp_path / "e", ErrorPatternEngine()).error
-    except BagError as error:
-        message = str(error)
-    assert message and "corrupt" in message
-
 
 def test_command_line_reports_and_exit_codes(tmp_path, capsys, monkeypatch):
     input_bag = write_input_bag(tmp_path / "in", 3)
@@ -403,3 +405,185 @@ def test_compressed_image_bags_from_dataset_to_bag_replay_like_raw_ones(tmp_path
     assert engine.calls == 3
     messages, _ = read_bag(tmp_path / "out")
     assert len(messages["/stereo/disparity"]) == 3
+
+
+def end_offsets(bag, raw_by_pair):
+    """File offset just past each pair's last message, found by its (unique) bytes."""
+    data = next(Path(bag).glob("*.mcap")).read_bytes()
+    ends = []
+    for raws in raw_by_pair:
+        found = [data.find(raw) for raw in raws]
+        assert min(found) >= 0
+        ends.append(max(start + len(raw) for start, raw in zip(found, raws)))
+    return ends
+
+
+def test_a_12_pair_mcap_bag_cut_at_half_replays_every_pair_before_the_cut(tmp_path, capsys,
+                                                                          monkeypatch):
+    input_bag = write_input_bag(tmp_path / "in", 12)
+    messages, _ = read_bag(input_bag)
+    pairs = list(zip(*(messages[topic] for topic in list(INPUTS)[:4])))
+    ends = end_offsets(input_bag, [[raw for _, raw in pair] for pair in pairs])
+    mcap = next(input_bag.glob("*.mcap"))
+    cut = mcap.stat().st_size // 2
+    mcap.write_bytes(mcap.read_bytes()[:cut])
+    whole = [pair[0][0] for pair, end in zip(pairs, ends) if end <= cut]
+    assert 0 < len(whole) < 12
+
+    summary = replay(input_bag, tmp_path / "out", ErrorPatternEngine())
+    assert summary.error is None and summary.processed == len(whole)
+    assert "mcap is cut off mid-write" in summary.truncated
+    assert f"{len(whole) * 5} complete messages recovered" in summary.truncated  # 5 topics
+    reader = open_reader(tmp_path / "out")  # closed properly: rosbags reads it, no recovery
+    assert truncation(reader) is None
+    reader.close()
+    out, _ = read_bag(tmp_path / "out")
+    assert [log_time for log_time, _ in out["/stereo/disparity"]] == whole
+    assert "every pair before the cut was replayed" in summary.report(tmp_path / "out")
+
+    monkeypatch.setattr(replay_bag, "build_engine", lambda args: ErrorPatternEngine())
+    assert replay_bag.main([str(input_bag), str(tmp_path / "again")]) == TRUNCATED_INPUT_STATUS
+    assert f"processed {len(whole)}" in capsys.readouterr().out
+
+
+def test_an_mcap_recording_without_metadata_or_footer_is_read_whole(tmp_path):
+    input_bag = write_input_bag(tmp_path / "in", 3)
+    expected, _ = read_bag(input_bag)
+    (input_bag / "metadata.yaml").unlink()  # a recorder killed after its last chunk
+    mcap = next(input_bag.glob("*.mcap"))
+    mcap.write_bytes(mcap.read_bytes()[:-30])  # the footer and closing magic are gone
+    reader = open_reader(input_bag)
+    assert "ends after its last message" in truncation(reader)
+    assert f"all {3 * 5} messages read" in truncation(reader)
+    reader.close()
+    messages, connections = read_bag(input_bag)
+    assert messages == expected
+    assert connections["/stereo/left/image_rect"].msgtype == IMAGE
+    assert connections["/stereo/left/image_rect"].msgcount == 3
+
+
+def test_bags_that_hold_nothing_readable_fail_clearly(tmp_path):
+    cut_sqlite = write_input_bag(tmp_path / "db", 4, "sqlite3")
+    db3 = next(cut_sqlite.glob("*.db3"))
+    db3.write_bytes(db3.read_bytes()[: db3.stat().st_size // 2])
+    with pytest.raises(BagError, match="cannot open as a rosbag2 bag"):
+        replay(cut_sqlite, tmp_path / "a", ErrorPatternEngine())
+    not_mcap = write_input_bag(tmp_path / "noise", 1)
+    mcap = next(not_mcap.glob("*.mcap"))
+    mcap.write_bytes(np.random.default_rng(0).bytes(mcap.stat().st_size))
+    with pytest.raises(BagError, match="cannot open as a rosbag2 bag"):
+        replay(not_mcap, tmp_path / "b", ErrorPatternEngine())
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+
+
+class FileOnASmallDisk(io.FileIO):
+    """A file whose writes share ``disk["free"]`` bytes; past them they fail with ENOSPC."""
+
+    def __init__(self, path, mode, disk):
+        super().__init__(path, mode.replace("b", ""))
+        self.disk = disk
+
+    def write(self, data):
+        if self.disk["free"] <= 0:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        written = super().write(memoryview(data)[:self.disk["free"]])  # partial, as a disk's
+        self.disk["free"] -= written
+        return written
+
+
+def fill_disk_after(monkeypatch, folder, room):
+    """Leave ``room`` bytes in all for files opened for writing in ``folder``."""
+    real_open, disk = Path.open, {"free": room}
+
+    def open_on_a_small_disk(self, mode="r", *args, **kwargs):
+        if self.parent == Path(folder) and ("w" in mode or "x" in mode):
+            raw = io.BufferedWriter(FileOnASmallDisk(self, mode, disk))
+            return raw if "b" in mode else io.TextIOWrapper(raw, newline=kwargs.get("newline"))
+        return real_open(self, mode, *args, **kwargs)
+
+    monkeypatch.setattr(Path, "open", open_on_a_small_disk)
+
+
+def test_a_full_disk_stops_replay_naming_the_bag_and_leaves_what_it_wrote_readable(
+        tmp_path, capsys, monkeypatch):
+    input_bag = write_input_bag(tmp_path / "in", 40)
+    replay(input_bag, tmp_path / "whole", ErrorPatternEngine())
+    reference, _ = read_bag(tmp_path / "whole")
+    size = next((tmp_path / "whole").glob("*.mcap")).stat().st_size
+    assert size > 2**20  # so the disk fills while chunks are written mid-run, not only at close
+    thread_errors = []
+    monkeypatch.setattr(threading, "excepthook", thread_errors.append)
+    fill_disk_after(monkeypatch, tmp_path / "full", size // 2)
+    monkeypatch.setattr(replay_bag, "build_engine", lambda args: ErrorPatternEngine())
+
+    assert replay_bag.main([str(input_bag), str(tmp_path / "full")]) == 1
+    out, err = capsys.readouterr()
+    assert f"writing {tmp_path / 'full'} failed (OSError: [Errno 28] No space left" in out
+    assert f"cannot finish bag {tmp_path / 'full'}" in out and "Traceback" not in out + err
+    assert "holds those that reached the disk" in out
+    assert not thread_errors
+    messages, _ = read_bag(tmp_path / "full")  # no metadata.yaml, no index: recovered
+    disparities = messages["/stereo/disparity"]
+    assert 0 < len(disparities) < 40
+    assert disparities == reference["/stereo/disparity"][:len(disparities)]
+
+
+def test_a_full_disk_stops_evaluate_naming_the_file_and_leaves_no_partial_file(
+        tmp_path, capsys, monkeypatch):
+    replay(write_shifted_pair_bag(tmp_path / "in", 3), tmp_path / "results",
+           ErrorPatternEngine())
+    arguments = [str(tmp_path / "results"), "--gt-topic", "/stereo/gt/disparity",
+                 "--max-images", "0"]
+    assert evaluate.main(arguments + ["--output", str(tmp_path / "roomy")]) == 0
+    metrics = (tmp_path / "roomy" / "metrics.csv").stat().st_size
+    fill_disk_after(monkeypatch, tmp_path / "full", metrics + 10)
+    assert evaluate.main(arguments + ["--output", str(tmp_path / "full")]) == 1
+    _, err = capsys.readouterr()
+    assert f"cannot write {tmp_path / 'full' / 'summary.json'}: No space left on device" in err
+    assert (tmp_path / "full" / "metrics.csv").read_bytes() == (
+        tmp_path / "roomy" / "metrics.csv").read_bytes()
+    assert sorted(p.name for p in (tmp_path / "full").iterdir()) == ["metrics.csv"]
+
+
+def test_evaluate_scores_a_cut_off_results_bag_up_to_the_cut_and_says_so(tmp_path, capsys):
+    replay(write_shifted_pair_bag(tmp_path / "in", 6), tmp_path / "results",
+           ErrorPatternEngine())
+    mcap = next((tmp_path / "results").glob("*.mcap"))
+    mcap.write_bytes(mcap.read_bytes()[: mcap.stat().st_size // 2])
+    assert evaluate.main([str(tmp_path / "results"), "--gt-topic", "/stereo/gt/disparity",
+                          "--max-images", "0", "--output", str(tmp_path / "scores")]
+                         ) == TRUNCATED_INPUT_STATUS
+    assert "input cut off, scored up to the cut: " in capsys.readouterr().out
+    summary = json.loads((tmp_path / "scores" / "summary.json").read_text())
+    assert "is cut off mid-write" in summary["truncated_inputs"][0]
+    assert 0 < summary["frames"] < 6
+
+
+@pytest.mark.parametrize("compression", ["none", "zstd"])
+def test_an_mcap_file_as_rosbag2_records_it_cut_at_half_keeps_its_complete_chunks(
+        tmp_path, compression):
+    # The MCAP project's own writer, laid out as rosbag2's recorder writes: schemas and
+    # channels before the chunks, small chunks, and no metadata.yaml (the recorder was killed).
+    source, _ = read_bag(write_input_bag(tmp_path / "in", 12))
+    left = source["/stereo/left/image_rect"]
+    recording = tmp_path / "recording"
+    recording.mkdir()
+    path = recording / "recording_0.mcap"
+    with path.open("wb") as stream:
+        writer = Writer(stream, chunk_size=4096, compression=CompressionType[compression.upper()])
+        writer.start(profile="ros2", library="test")
+        schema = writer.register_schema(IMAGE, "ros2msg", b"# sensor_msgs/msg/Image")
+        channel = writer.register_channel("/stereo/left/image_rect", "cdr", schema,
+                                          {"offered_qos_profiles": ""})
+        for log_time, raw in left:
+            writer.add_message(channel, log_time, raw, log_time)
+        writer.finish()
+    path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+
+    messages, connections = read_bag(recording)
+    recovered = messages["/stereo/left/image_rect"]
+    assert 0 < len(recovered) < 12 and recovered == left[:len(recovered)]
+    assert connections["/stereo/left/image_rect"].msgtype == IMAGE
+    reader = open_reader(recording)
+    assert ("the cut chunk is zstd-compressed" in truncation(reader)) == (compression == "zstd")
+    reader.close()

@@ -13,6 +13,7 @@ import pytest
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from rclpy_harness import SpinningContext, wait_until
 from sensor_msgs.msg import CameraInfo, Image
 from stereo_msgs.msg import DisparityImage
@@ -20,6 +21,7 @@ from test_evaluate import ErrorPatternEngine
 from test_replay import read_bag, write_input_bag
 
 from wave_stereo_ros.offline.replay_bag import ReplayOptions, replay
+from wave_stereo_ros.pipeline.bagio import TRUNCATED_INPUT_STATUS
 from wave_stereo_ros.ros.stereo_node import StereoNode
 
 FRAMES = 3
@@ -96,3 +98,23 @@ def test_play_bag_waits_for_the_expected_answer_topic_and_names_it(tmp_path, con
     assert player.wait(TIMEOUT) == 1
     assert "nothing publishes /stereo/nobody within 5 s" in player.output()
     assert "published" not in player.output()
+
+
+def test_play_bag_plays_a_cut_off_recording_up_to_the_cut_and_exits_3(tmp_path, contexts, spawn,
+                                                                       ros_executable):
+    input_bag = write_input_bag(tmp_path / "in", 12)
+    mcap = next(input_bag.glob("*.mcap"))
+    mcap.write_bytes(mcap.read_bytes()[: mcap.stat().st_size // 2])
+    recovered, _ = read_bag(input_bag)
+    left = "/stereo/left/image_rect"
+    assert 0 < len(recovered[left]) < 12
+    _, test_side = contexts
+    received = []
+    listener = test_side.add(Node("input_listener", context=test_side.context))
+    listener.create_subscription(Image, left, received.append, RELIABLE)
+    player = spawn([ros_executable("play_bag"), input_bag, "--topics", left, "--rate", "100"])
+    assert player.wait(TIMEOUT) == TRUNCATED_INPUT_STATUS
+    assert "was cut off: in.mcap is cut off mid-write" in player.output()
+    assert f"published {len(recovered[left])} left images" in player.output()
+    wait_until(lambda: len(received) == len(recovered[left]), TIMEOUT)
+    assert received == [deserialize_message(raw, Image) for _, raw in recovered[left]]

@@ -4,12 +4,14 @@ Each backend takes the padded uint8 pair (1×H×W×3 RGB numpy) and the run-time
 returns torch tensors on the CPU or the torch device: disparity 1×1×H×W and the
 confidence mass 1×1×H/4×W/4. The exported ones compile one model per (size, settings),
 exported on first use into the on-disk cache (:func:`.export.cached_export`) and kept
-compiled in memory, so a settings change costs one export once and nothing after.
+compiled in memory, so a settings change costs one export once and nothing after. A cached
+model the runtime cannot load is moved aside and exported again, once.
 A requested device or precision the machine cannot run is a ValueError, never a fallback.
 """
 
 import logging
 import re
+import shutil
 from pathlib import Path
 from typing import Dict
 
@@ -71,13 +73,34 @@ class ExportedBackend:
             log.info("%s: first frame at network size %dx%d, %d iterations: exporting (or "
                      "reading the cache) and compiling, which takes seconds once",
                      type(self).__name__, settings.height, settings.width, settings.iterations)
-            path, exported = cached_export(self.model, settings, self.cache)
-            self.exports += exported
-            log.info("%s %s model %s", "exported" if exported else "reusing cached",
-                     type(self).__name__, path)
-            runner = self.compiled[settings] = self.compile(path)
+            runner = self.compiled[settings] = self.load(settings)
         outputs = self.infer(runner, {INPUTS[0]: left, INPUTS[1]: right})
         return tuple(torch.from_numpy(np.asarray(x, np.float32)) for x in outputs)
+
+    def load(self, settings: ExportSettings):
+        """Compile the cached or exported model; one the runtime rejects is exported again."""
+        name = type(self).__name__
+        cached = None
+        for retry in (False, True):
+            cached = cached_export(self.model, settings, self.cache,
+                                   rejected=cached.sha256 if retry else None)
+            self.exports += cached.exported
+            log.info("%s %s model %s", "exported" if cached.exported else "reusing cached", name,
+                     cached.path)
+            try:
+                return self.compile(cached.path)
+            except ValueError:
+                raise  # a device or precision this machine lacks: no file is to blame
+            except Exception as error:  # each runtime has its own types for an unreadable file
+                if retry:
+                    raise RuntimeError(
+                        f"{name} cannot load {cached.path} even after exporting it again: "
+                        f"{error}\nIf the cache is damaged, delete {self.cache} and restart; "
+                        f"otherwise this runtime cannot run the export (use backend torch)"
+                    ) from error
+                log.warning("%s could not load %s, exporting it again: %s", name, cached.path,
+                            error)
+                self.discard_compiled(cached.path)
 
 
 _ORT_DEVICE = re.compile(r"^(cpu|cuda|tensorrt)(?::(\d+))?$")
@@ -142,6 +165,10 @@ class OnnxRuntimeBackend(ExportedBackend):
                              f"(got {session.get_providers()})")
         return session
 
+    def discard_compiled(self, path: Path) -> None:
+        """Delete the fp16 copy made from ``path``, which would keep a damaged model's faults."""
+        path.with_name(f"{path.stem}.fp16.onnx").unlink(missing_ok=True)
+
     @staticmethod
     def _fp16_copy(path: Path) -> Path:
         target = path.with_name(f"{path.stem}.fp16.onnx")
@@ -203,6 +230,10 @@ class OpenVinoBackend(ExportedBackend):
     def compile(self, path: Path):
         """Compile (or load from CACHE_DIR) the ONNX model; return an infer request."""
         return self.core.compile_model(str(path), self.device, self.config).create_infer_request()
+
+    def discard_compiled(self, path: Path) -> None:
+        """Delete this precision's compiled blobs (CACHE_DIR), in case one is what failed."""
+        shutil.rmtree(self.config["CACHE_DIR"], ignore_errors=True)
 
     def infer(self, request, feeds):
         """Run one request; outputs are copied out of OpenVINO's buffers."""

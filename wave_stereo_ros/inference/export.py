@@ -4,19 +4,23 @@ An export fixes what a runtime needs fixed: the network size (static shapes, H a
 multiples of 32), the iterations (the loop is unrolled), the PGCP period and the upsampling
 mode. Beside ``MODEL.onnx`` it writes ``MODEL.json``: the weights' sha256, every setting,
 the opset, the torch/onnx versions, the input/output layout and, from the command line, the
-agreement with torch on a fixed input. The engine's onnxruntime/openvino backends export on
-demand into a cache keyed by those settings and the weights (:func:`cached_export`).
+agreement with torch on a fixed input, and the model file's size and sha256. The engine's
+onnxruntime/openvino backends export on demand into a cache keyed by those settings and the
+weights (:func:`cached_export`), which trusts a cached file only while it matches that hash.
 """
 
 import argparse
+import fcntl
 import hashlib
 import json
+import logging
 import os
 import sys
 import warnings
 from dataclasses import asdict, dataclass
+from datetime import datetime
 from pathlib import Path
-from typing import Dict, Optional, Tuple
+from typing import Dict, NamedTuple, Optional, Tuple
 
 import numpy as np
 import torch
@@ -34,6 +38,8 @@ OUTPUTS = ("disparity", "confidence_mass")
 ANCHOR = "fp32_anchor"
 """Third output: a scalar that keeps precision-sensitive parts fp32 (see keep_fp32)."""
 FORMAT = "wave_stereo_ros.onnx/1"
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -160,7 +166,8 @@ def export_onnx(model: nn.Module, path, settings: ExportSettings, weights_sha256
         "outputs": {"disparity": "float32 1x1xHxW px",
                     "confidence_mass": "float32 1x1xH/4xW/4, resize bilinearly",
                     ANCHOR: "float32 scalar, ignore (keeps the warp fp32 in OpenVINO)"},
-        "torch_version": torch.__version__, "onnx_version": onnx.__version__, **metadata,
+        "torch_version": torch.__version__, "onnx_version": onnx.__version__,
+        "model_bytes": path.stat().st_size, "model_sha256": file_sha256(path), **metadata,
     }
     metadata_path(path).write_text(json.dumps(info, indent=2) + "\n")
     return info
@@ -203,22 +210,87 @@ def cache_root() -> Path:
     return Path(base) / "wave_stereo_ros"
 
 
-def cached_export(model: nn.Module, settings: ExportSettings, root: Optional[Path] = None,
-                  weights_sha256: Optional[str] = None) -> Tuple[Path, bool]:
-    """Return (path of the ONNX model for these weights and settings, whether it was exported).
+class CachedExport(NamedTuple):
+    """A model in the cache: its path, whether this call exported it, its file's sha256."""
 
-    A model is written under a temporary name and renamed only once checked, with its
-    metadata, so an interrupted export is never mistaken for a cached one.
+    path: Path
+    exported: bool
+    sha256: str
+
+
+def cached_export(model: nn.Module, settings: ExportSettings, root: Optional[Path] = None,
+                  weights_sha256: Optional[str] = None,
+                  rejected: Optional[str] = None) -> CachedExport:
+    """Return the ONNX model for these weights and settings, exported unless cached intact.
+
+    A cached model counts only while its size and sha256 match its metadata. One that does
+    not (cut short, overwritten, or from a cache older than that check), or whose sha256 is
+    ``rejected`` (a runtime could not load it), is logged, moved aside as
+    ``NAME.onnx.damaged-TIME`` with its metadata, and exported again. An export is written
+    under a temporary name, flushed to disk and renamed, the model before its metadata. A
+    lock file per model makes a second process wait for the first one's export and reuse it.
     """
     digest = weights_sha256 or state_sha256(model)
     path = (root or cache_root()) / "onnx" / digest[:16] / f"{settings.name()}.onnx"
-    if path.is_file() and metadata_path(path).is_file():
-        return path, False
-    partial = path.with_name(f".{path.stem}.{os.getpid()}.onnx")
-    export_onnx(model, partial, settings, digest, weights_sha256_of="state_dict")
-    metadata_path(partial).replace(metadata_path(path))
-    partial.replace(path)
-    return path, True
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path.with_suffix(".lock"), "a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes
+        sha256, problem = _verify(path)
+        if sha256 and sha256 == rejected:
+            problem = "was rejected by the runtime"
+        elif sha256:
+            return CachedExport(path, False, sha256)
+        if problem:
+            log.warning("cached model %s %s: moved aside (name + %s), exporting it again",
+                        path, problem, _move_aside(path))
+        partial = path.with_name(f".{path.stem}.{os.getpid()}.onnx")
+        info = export_onnx(model, partial, settings, digest, weights_sha256_of="state_dict")
+        for source, target in ((partial, path), (metadata_path(partial), metadata_path(path))):
+            _fsync(source)
+            source.replace(target)
+        _fsync(path.parent)
+    return CachedExport(path, True, info["model_sha256"])
+
+
+def _verify(path: Path) -> Tuple[Optional[str], str]:
+    """Return (the model's sha256, "") if it matches its metadata, else (None, why not)."""
+    meta = metadata_path(path)
+    if not path.exists() and not meta.exists():
+        return None, ""
+    try:
+        info = json.loads(meta.read_text())
+        expected = (info["model_bytes"], info["model_sha256"])
+    except FileNotFoundError:
+        return None, "has no metadata"
+    except (OSError, ValueError, KeyError, TypeError) as error:
+        return None, f"has unusable metadata ({type(error).__name__}: {error})"
+    if not path.is_file():
+        return None, "is missing beside its metadata"
+    size = path.stat().st_size
+    if size != expected[0]:
+        return None, f"has {size} bytes, its metadata says {expected[0]}"
+    sha256 = file_sha256(path)
+    if sha256 != expected[1]:
+        return None, "does not match the sha256 in its metadata"
+    return sha256, ""
+
+
+def _move_aside(path: Path) -> str:
+    """Rename the model and its metadata to ``*.damaged-TIME``; return that suffix."""
+    suffix = f".damaged-{datetime.now():%Y%m%dT%H%M%S.%f}"
+    for source in (path, metadata_path(path)):
+        if source.exists():
+            source.replace(source.with_name(source.name + suffix))
+    return suffix
+
+
+def _fsync(path: Path) -> None:
+    """Flush a file's (or a folder's) data to disk."""
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
 
 
 def compare_with_torch(model: nn.Module, onnx_path, settings: ExportSettings, left, right):

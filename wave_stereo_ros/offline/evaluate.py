@@ -16,6 +16,11 @@ back, taken from the camera_info topics at that stamp (replay copies them), else
 dataset's calibration, else from ``--cx-offset``. Metrics: see
 :mod:`wave_stereo_ros.offline.metrics`; a ground-truth frame without any prediction (a
 skipped pair) counts as all holes.
+
+A bag cut off mid-write is scored up to the cut, the summary lists it under
+``truncated_inputs``, and the command exits with TRUNCATED_INPUT_STATUS (3). Results are
+written under temporary names and renamed, so a full disk leaves each file whole or absent,
+and the error names the file.
 """
 
 import argparse
@@ -24,7 +29,9 @@ import csv
 import heapq
 import json
 import math
+import os
 import sys
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Dict, List, Optional
@@ -32,7 +39,15 @@ from typing import Dict, List, Optional
 import numpy as np
 from tqdm import tqdm
 
-from ..pipeline.bagio import BagError, deserialize, open_reader, read_messages, topic_connections
+from ..pipeline.bagio import (
+    TRUNCATED_INPUT_STATUS,
+    BagError,
+    deserialize,
+    open_reader,
+    read_messages,
+    topic_connections,
+    truncation,
+)
 from ..pipeline.sync import stamp_nanoseconds
 from ..pipeline.typestore import DISPARITY_IMAGE, IMAGE
 from .bundled_sample import add_sample_arguments, compare_on_bundled_sample
@@ -255,14 +270,15 @@ class _Evaluator:
         m = counts.metrics()
         scores = (f"EPE {m['epe']:.2f} px, bad-1 {m['bad1']:.1f} %, bad-3 {m['bad3']:.1f} %, "
                   f"D1 {m['d1']:.1f} %, density {m['density']:.1f} %")
-        write_figure(self.output / f"{stem}_disparity.png",
-                     colourise_disparity(prediction, low, high), "turbo", low, high,
-                     "disparity (px)", f"{label}: predicted disparity (black = invalid)\n{scores}")
-        write_figure(self.output / f"{stem}_error.png",
-                     colourise_error(np.abs(prediction - gt), evaluated), "inferno", 0.0,
-                     ERROR_SCALE_PX, "|error| (px)",
-                     f"{label}: |prediction - ground truth| (white = hole, black = not scored)"
-                     f"\n{scores}")
+        with _written(self.output / f"{stem}_disparity.png") as path:
+            write_figure(path, colourise_disparity(prediction, low, high), "turbo", low, high,
+                         "disparity (px)",
+                         f"{label}: predicted disparity (black = invalid)\n{scores}")
+        with _written(self.output / f"{stem}_error.png") as path:
+            write_figure(path, colourise_error(np.abs(prediction - gt), evaluated), "inferno",
+                         0.0, ERROR_SCALE_PX, "|error| (px)",
+                         f"{label}: |prediction - ground truth| (white = hole, black = not "
+                         f"scored)\n{scores}")
         self.images_written += 1
 
 
@@ -311,7 +327,11 @@ def evaluate(results_bag, output_dir, options: EvaluationOptions) -> dict:
     if options.gt_dir and options.format not in FORMATS:
         raise EvaluationError(f"--gt-dir needs --format, one of {', '.join(FORMATS)}.")
     output = Path(output_dir)
-    output.mkdir(parents=True, exist_ok=True)
+    try:
+        output.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise EvaluationError(f"cannot create the output folder {output}: "
+                              f"{error.strerror or error}; choose another --output.") from None
     evaluator = _Evaluator(options, output)
     readers = []
     try:
@@ -330,7 +350,27 @@ def evaluate(results_bag, output_dir, options: EvaluationOptions) -> dict:
             f"no frame of {results_bag} could be matched to ground truth (predictions on "
             f"{options.disparity_topic}: {evaluator.unmatched_predictions} unmatched); check "
             "--disparity-topic and the ground-truth source.")
-    return _write_results(evaluator, output)
+    cuts = [cut for cut in map(truncation, readers) if cut]
+    return _write_results(evaluator, output, cuts)
+
+
+@contextmanager
+def _written(path: Path):
+    """Yield a temporary path that becomes ``path`` once written; say which file failed.
+
+    A failed write (a full disk, a read-only folder) removes the temporary file, so no
+    half-written result is ever left under the real name.
+    """
+    partial = path.with_name(f".{path.stem}.partial{path.suffix}")  # keeps the format known
+    try:
+        yield partial
+        with partial.open("rb") as written:
+            os.fsync(written.fileno())  # on the disk before it gets the real name
+        partial.replace(path)
+    except OSError as error:
+        partial.unlink(missing_ok=True)
+        raise EvaluationError(f"cannot write {path}: {error.strerror or error}; free space "
+                              "there or choose another --output folder.") from None
 
 
 def _row(score: FrameScore) -> dict:
@@ -345,11 +385,11 @@ def _json_number(value):
     return None if isinstance(value, float) and math.isnan(value) else value
 
 
-def _write_results(evaluator: _Evaluator, output: Path) -> dict:
+def _write_results(evaluator: _Evaluator, output: Path, cuts: List[str]) -> dict:
     scores = sorted(evaluator.scores, key=lambda score: score.stamp)
     rows = [_row(score) for score in scores]
     columns = list(dict.fromkeys(key for row in rows for key in row))
-    with (output / "metrics.csv").open("w", newline="") as stream:
+    with _written(output / "metrics.csv") as path, path.open("w", newline="") as stream:
         writer = csv.DictWriter(stream, fieldnames=["frame"] + columns)
         writer.writeheader()
         for index, row in enumerate(rows):
@@ -365,11 +405,14 @@ def _write_results(evaluator: _Evaluator, output: Path) -> dict:
         noc = total(noc_scores).metrics()
         summary["noc"] = {key: _json_number(noc[key]) for key in METRIC_KEYS + ("pixels",)}
         summary["noc"]["frames"] = len(noc_scores)
-    (output / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    plot_per_frame(output / "per_frame_error.png", [row["scene"] or str(row["stamp"])
-                                                    for row in rows],
-                   [row["epe"] for row in rows], [row["bad3"] for row in rows],
-                   [row["d1"] for row in rows])
+    if cuts:
+        summary["truncated_inputs"] = cuts
+    with _written(output / "summary.json") as path:
+        path.write_text(json.dumps(summary, indent=2) + "\n")
+    with _written(output / "per_frame_error.png") as path:
+        plot_per_frame(path, [row["scene"] or str(row["stamp"]) for row in rows],
+                       [row["epe"] for row in rows], [row["bad3"] for row in rows],
+                       [row["d1"] for row in rows])
     return summary
 
 
@@ -387,6 +430,8 @@ def format_summary(summary: dict) -> str:
              line("all", summary)]
     if "noc" in summary:
         lines.append(line("noc", summary["noc"]))
+    for cut in summary.get("truncated_inputs", ()):
+        lines.append(f"input cut off, scored up to the cut: {cut}")
     return "\n".join(lines)
 
 
@@ -446,7 +491,7 @@ def main(argv=None) -> int:
         return 130
     print(format_summary(summary))
     print(f"evaluate: wrote metrics.csv, summary.json and PNGs to {output}")
-    return 0
+    return TRUNCATED_INPUT_STATUS if "truncated_inputs" in summary else 0
 
 
 if __name__ == "__main__":

@@ -9,7 +9,8 @@ truth included) are copied unless ``--no-copy-inputs``. Bad input never stops a 
 message that does not decode, or whose stamp the node would refuse (invalid, or further ahead
 of the bag's log time than ``--future-stamp-tolerance``), is rejected; a set the node would
 skip is skipped; both are counted by kind with an example reason, as are unpaired messages.
-The output bag is closed on success, error and Ctrl-C alike.
+The output bag is closed on success, error and Ctrl-C alike. An MCAP recording cut off
+mid-write is replayed up to the cut, and the run says where it was cut.
 """
 
 import argparse
@@ -28,6 +29,7 @@ from ..pipeline import outputs
 from ..pipeline.bagio import (
     DEFAULT_STORAGE,
     STORAGES,
+    TRUNCATED_INPUT_STATUS,
     BagError,
     BagWriter,
     deserialize,
@@ -35,6 +37,7 @@ from ..pipeline.bagio import (
     open_reader,
     read_messages,
     topic_connections,
+    truncation,
 )
 from ..pipeline.errors import INFERENCE, MESSAGE, InputError
 from ..pipeline.stereo_set import OutputSettings, decode_stereo_set, emit_frame_outputs
@@ -102,6 +105,10 @@ class ReplaySummary:
     wall_s: float = 0.0
     interrupted: bool = False
     error: Optional[str] = None
+    output_unfinished: bool = False
+    """The output bag could not be closed (a full disk): it holds what reached the disk."""
+    truncated: Optional[str] = None
+    """Where the input recording was cut off, if it was (every message before it is used)."""
     output_counts: Dict[str, int] = field(default_factory=dict)
 
     @property
@@ -118,10 +125,17 @@ class ReplaySummary:
     def report(self, output_bag) -> str:
         """Return the human-readable end-of-run summary."""
         lines = []
+        if self.truncated:
+            lines.append(f"replay_bag: the input bag was cut off: {self.truncated}; every "
+                         f"pair before the cut was replayed.")
         if self.interrupted:
             lines.append(f"replay_bag: interrupted; {self.processed} pairs written to "
                          f"{output_bag} (bag closed and valid).")
-        if self.error:
+        if self.error and self.output_unfinished:
+            lines.append(f"replay_bag: stopped by an error: {self.error}; {self.processed} "
+                         f"pairs were processed, and {output_bag} holds those that reached "
+                         "the disk.")
+        elif self.error:
             lines.append(f"replay_bag: stopped by an error: {self.error}; {self.processed} "
                          f"pairs written to {output_bag} (bag closed and valid).")
         reads = ", ".join(f"{topic} {count}" for topic, count in self.messages_read.items())
@@ -161,7 +175,9 @@ class _BagWriterThread:
     """
 
     def __init__(self, path, storage: str, depth: int = 4):
+        self.path = path
         self.error: Optional[BaseException] = None
+        self.close_error = ""
         self.counts: Dict[str, int] = {}
         self._jobs: "queue.Queue" = queue.Queue(maxsize=depth)
         self._opened = threading.Event()
@@ -180,8 +196,10 @@ class _BagWriterThread:
         self._jobs.put(job)
 
     def failure(self) -> str:
-        """Describe the job error that stopped writing."""
-        return f"writing the output bag failed ({type(self.error).__name__}: {self.error})"
+        """Describe the job error that stopped writing, and a failure to close the bag."""
+        failures = [f"writing {self.path} failed ({type(self.error).__name__}: {self.error})"
+                    ] if self.error is not None else []
+        return "; ".join(failures + ([self.close_error] if self.close_error else []))
 
     def _run(self, path, storage) -> None:
         try:
@@ -191,13 +209,16 @@ class _BagWriterThread:
             self._opened.set()
             return
         self._opened.set()
-        with bag:
-            while (job := self._jobs.get()) is not None:
-                if self.error is None:
-                    try:
-                        job(bag)
-                    except BaseException as error:  # handed to the submitting thread
-                        self.error = error
+        try:
+            with bag:
+                while (job := self._jobs.get()) is not None:
+                    if self.error is None:
+                        try:
+                            job(bag)
+                        except BaseException as error:  # handed to the submitting thread
+                            self.error = error
+        except BagError as error:  # closing failed: a disk still full
+            self.close_error = str(error)
         self.counts = dict(bag.counts)
 
     def finish(self) -> None:
@@ -318,6 +339,7 @@ def replay(input_bag, output_bag, engine, options: Optional[ReplayOptions] = Non
     options = options or ReplayOptions()
     summary = ReplaySummary()
     reader = open_reader(input_bag)
+    summary.truncated = truncation(reader)
     try:
         names = [connection.topic for connection in reader.connections]
         topics = [image_topic(names, topic) if index < 2 else topic
@@ -344,8 +366,11 @@ def replay(input_bag, output_bag, engine, options: Optional[ReplayOptions] = Non
             summary.error = str(error)
         finally:
             writer.finish()
-            if writer.error is not None and summary.error is None:
-                summary.error = writer.failure()
+            summary.output_unfinished = bool(writer.close_error)
+            if writer.error is not None or writer.close_error:  # its account, closing included
+                failure = writer.failure()
+                summary.error = (failure if summary.error is None or summary.error in failure
+                                 else f"{summary.error}; {failure}")
             summary.wall_s = time.perf_counter() - started
             summary.unpaired = dict(zip(topics, replayer.sync.unpaired()))
             summary.output_counts = writer.counts
@@ -419,7 +444,11 @@ def build_engine(args):
 
 
 def main(argv=None) -> int:
-    """Entry point of the ``replay_bag`` executable (exit 0 ok, 1 error, 130 Ctrl-C)."""
+    """Entry point of the ``replay_bag`` executable.
+
+    Exits 0 when done, 1 on an error, 3 (TRUNCATED_INPUT_STATUS) when the input was cut
+    off and everything before the cut was replayed, 130 on Ctrl-C.
+    """
     args = build_parser().parse_args(argv)
     try:
         options = options_from_args(args)
@@ -438,7 +467,9 @@ def main(argv=None) -> int:
     print(summary.report(args.output_bag))
     if summary.interrupted:
         return 130
-    return 1 if summary.error else 0
+    if summary.error:
+        return 1
+    return TRUNCATED_INPUT_STATUS if summary.truncated else 0
 
 
 if __name__ == "__main__":

@@ -3,11 +3,13 @@
 Bags are written as rosbag2 version 9 (ROS 2 Jazzy's format) and every connection carries its
 message definition and RIHS01 type hash, which real ``ros2 bag info/play`` need. The writer
 is closed on every exit path — error or Ctrl-C included — so a partial bag is still valid.
+An MCAP recording cut off mid-write (a recorder killed by a power loss) is read up to the
+cut by :mod:`.mcap_recovery`; the tools then exit with :data:`TRUNCATED_INPUT_STATUS`.
 """
 
 import sqlite3
 from pathlib import Path
-from typing import Dict, Iterable, Iterator, Sequence, Tuple
+from typing import Dict, Iterable, Iterator, Optional, Sequence, Tuple
 
 from rosbags.interfaces import Connection
 from rosbags.rosbag2 import Reader, ReaderError, StoragePlugin, Writer, WriterError
@@ -15,18 +17,25 @@ from rosbags.serde import SerdeError
 from rosbags.typesys import TypesysError
 
 from . import typestore
+from .mcap_recovery import RecoveredMcapReader
 
 BAG_VERSION = 9
 STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
 DEFAULT_STORAGE = "mcap"
+TRUNCATED_INPUT_STATUS = 3
+"""Exit status of replay_bag and play_bag when the input was cut off: what it held was used."""
 
 
 class BagError(RuntimeError):
     """A bag is missing, corrupt, or lacks a topic; the message names the bag and the fix."""
 
 
-def open_reader(path) -> Reader:
-    """Open a rosbag2 folder (or a single .mcap/.db3 file) for reading."""
+def open_reader(path):
+    """Open a rosbag2 folder (or a single .mcap/.db3 file) for reading.
+
+    Returns rosbags' Reader, or a RecoveredMcapReader for an MCAP recording that rosbags
+    cannot open because its end is missing (:func:`truncation` then says where it ends).
+    """
     path = Path(path)
     if not path.exists():
         raise BagError(f"{path}: no such bag (expected a rosbag2 folder with metadata.yaml).")
@@ -35,10 +44,31 @@ def open_reader(path) -> Reader:
         reader.open()
     except (ReaderError, sqlite3.DatabaseError, SerdeError, ValueError, KeyError,
             OSError) as error:
+        recovered = _recover_mcap(path)
+        if recovered is not None:
+            return recovered
         raise BagError(f"{path}: cannot open as a rosbag2 bag ({error}); it is corrupt or "
                        "not a bag — check it with `ros2 bag info` (a recording that was killed "
                        "may need `ros2 bag reindex`).") from None
     return reader
+
+
+def _recover_mcap(path: Path) -> Optional[RecoveredMcapReader]:
+    """Read an MCAP recording without its summary; None if that finds no message at all."""
+    if path.suffix != ".mcap" and not any(path.glob("*.mcap")):
+        return None
+    try:
+        recovered = RecoveredMcapReader(path)
+    except OSError:
+        return None
+    if not any(connection.msgcount for connection in recovered.connections):
+        return None
+    return recovered
+
+
+def truncation(reader) -> Optional[str]:
+    """Say where a recovered recording was cut off; None for a bag that ended properly."""
+    return reader.truncation() if isinstance(reader, RecoveredMcapReader) else None
 
 
 def read_messages(reader: Reader, connections: Sequence[Connection]
@@ -139,10 +169,21 @@ class BagWriter:
         self.write_raw(topic, timestamp_ns, typestore.serialized_view(message))
 
     def close(self) -> None:
-        """Write the index and metadata.yaml; safe to call more than once."""
+        """Write the index and metadata.yaml; safe to call more than once.
+
+        Where that fails too (a disk still full), the bag keeps the chunks already on disk,
+        and open_reader reads them as a recording cut off mid-write.
+        """
         if not self.closed:
             self.closed = True
-            self._writer.close()
+            try:
+                self._writer.close()
+            except (OSError, WriterError) as error:
+                raise BagError(
+                    f"cannot finish bag {self.path} ({getattr(error, 'strerror', None) or error})"
+                    f": it lacks its index and metadata.yaml, but replay_bag, play_bag and "
+                    f"evaluate read every complete message in it; free space and rerun for a "
+                    f"whole bag.") from None
 
     def __enter__(self) -> "BagWriter":
         """Use as a context manager that closes (never aborts) the bag."""

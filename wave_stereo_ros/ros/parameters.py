@@ -55,6 +55,9 @@ PARAMETERS = (
                   'Checkpoint path (.pth), or a bundled set by name: default (also empty) or '
                   'compact (the CPU-sized variant).'),
     *(ParameterSpec.of(setting) for setting in settings.ENGINE),
+    ParameterSpec('engine_failures_before_rebuild', 3,
+                  'Failed inferences in a row after which /diagnostics reports ERROR and the '
+                  'engine is rebuilt with the same settings.', (1, 1000)),
     ParameterSpec('approximate_sync', False,
                   'Pair inputs whose stamps differ by less than slop instead of exactly.'),
     *(ParameterSpec.of(setting) for setting in settings.SYNC),

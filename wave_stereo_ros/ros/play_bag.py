@@ -4,7 +4,8 @@ rosbag2 is not on PyPI, so this is how a PyPI install feeds recordings to a runn
 stereo_node. Messages go out as the bag's raw CDR with reliable QoS and their recorded
 spacing (scaled by --rate), after the node has subscribed to the inputs. With --expect,
 it then waits until that topic has answered every left image it played (matched by
-stamp), so a script can tell that the node handled the whole recording.
+stamp), so a script can tell that the node handled the whole recording. An MCAP recording
+cut off mid-write is played up to the cut, which is reported.
 """
 
 import argparse
@@ -19,11 +20,13 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.utilities import remove_ros_args
 
 from wave_stereo_ros.pipeline.bagio import (
+    TRUNCATED_INPUT_STATUS,
     BagError,
     deserialize,
     image_topic,
     open_reader,
     read_messages,
+    truncation,
 )
 from wave_stereo_ros.pipeline.sync import stamp_nanoseconds
 from wave_stereo_ros.pipeline.typestore import DISPARITY_IMAGE
@@ -145,7 +148,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    """Play the bag; exit 1 with a one-line reason when it cannot, 2 if answers are missing."""
+    """Play the bag; exit 1 with a one-line reason when it cannot, 2 if answers are missing.
+
+    A bag cut off mid-write is played up to the cut and exits 3 (TRUNCATED_INPUT_STATUS)
+    when nothing else went wrong.
+    """
     args = build_parser().parse_args(remove_ros_args(sys.argv if argv is None else argv)[1:])
     if not args.rate > 0:
         print('play_bag: --rate must be > 0', file=sys.stderr)
@@ -155,6 +162,10 @@ def main(argv=None) -> int:
     node = spinner.add(Node('play_bag'))
     try:
         reader = open_reader(args.bag)
+        cut = truncation(reader)
+        if cut:
+            print(f'play_bag: {args.bag} was cut off: {cut}; playing what it holds',
+                  file=sys.stderr)
         try:
             player = Player(node, reader, args.topics,
                             (args.expect, DISPARITY_IMAGE) if args.expect
@@ -167,15 +178,16 @@ def main(argv=None) -> int:
             reader.close()
         print(f'play_bag: published {len(played)} left images from {args.bag} in '
               f'{time.monotonic() - started:.1f} s')
+        status = TRUNCATED_INPUT_STATUS if cut else 0
         if not args.expect:
-            return 0
+            return status
         deadline = time.monotonic() + args.answer_timeout
         while player.unanswered(played) and time.monotonic() < deadline:
             time.sleep(0.1)
         missing = player.unanswered(played)
         print(f'play_bag: {args.expect} answered {len(played) - len(missing)} of '
               f'{len(played)} left images')
-        return 2 if missing else 0
+        return 2 if missing else status
     except (BagError, TimeoutError) as error:
         print(f'play_bag: {error}', file=sys.stderr)
         return 1

@@ -13,7 +13,9 @@ Parameters never wait for a frame: run-time engine settings are handed to
 ``engine.configure``, which takes effect from the next frame; changing what the engine is
 built from (weights, device, precision, backend) builds the new engine on a thread of its
 own while the old one keeps serving, and a failed build is logged, reported on /diagnostics
-and undone (the parameters return to the serving engine's values).
+and undone (the parameters return to the serving engine's values). An engine that fails
+``engine_failures_before_rebuild`` frames in a row puts /diagnostics at ERROR and is rebuilt
+in the same way, with the same parameters, until frames succeed again.
 
 Robustness: every callback the node owns (subscriptions, the synchroniser hand-off, the
 diagnostics timer, the parameter callback) runs through a CallbackGuard, so no message or
@@ -61,6 +63,7 @@ from wave_stereo_ros.pipeline.typestore import (
     prepare_codecs,
     serialized_view,
 )
+from wave_stereo_ros.settings import BACKENDS
 
 from .callback_guard import CallbackGuard
 from .dds_profile import (
@@ -136,7 +139,12 @@ class StereoNode(Node):
         self._serving = {name: settings[name] for name in ENGINE_CONSTRUCTION}
         self._target = self._serving  # what the serving engine, or the one being built, is
         self._builder: Optional[threading.Thread] = None
+        self._build_lock = threading.Lock()  # the executor and the inference thread start builds
         self.engine_state = 'ready'
+        self._engine_failures = 0  # inferences failed in a row; only the inference thread writes
+        self._failures_toward_rebuild = 0  # of those, since a build last started or ran
+        self._engine_rebuilds = 0
+        self._engine_error = ''
         self._slot = LatestSlot()
         self._geometry_pool = ThreadPoolExecutor(max_workers=1,
                                                  thread_name_prefix='stereo_geometry')
@@ -226,14 +234,15 @@ class StereoNode(Node):
         problem = cross_check(candidate)
         if problem is not None:
             return SetParametersResult(successful=False, reason=problem)
-        try:
-            builder = self._apply_to_engine(changed, candidate)
-        except Exception as error:  # any engine refusal becomes the rejection's reason
-            return SetParametersResult(successful=False,
-                                       reason=f'{type(error).__name__}: {error}')
+        with self._build_lock:
+            try:
+                builder = self._apply_to_engine(changed, candidate)
+            except Exception as error:  # any engine refusal becomes the rejection's reason
+                return SetParametersResult(successful=False,
+                                           reason=f'{type(error).__name__}: {error}')
+            if builder is not None:
+                self._builder = builder  # started once rclpy has stored the values
         self._settings = candidate
-        if builder is not None:
-            self._builder = builder  # started once rclpy has stored the values
         if any(name in changed for name in INPUT_SETTINGS):
             self._inputs.destroy()
             self._inputs = self._subscribe(candidate)
@@ -248,11 +257,11 @@ class StereoNode(Node):
         """
         construction = {name: candidate[name] for name in ENGINE_CONSTRUCTION}
         rebuild = construction != self._target
-        builder = self._builder
-        if rebuild and builder is not None and (builder.ident is None or builder.is_alive()):
+        if rebuild and self._building():
             raise RuntimeError(
-                f'an engine for an earlier change of {"/".join(ENGINE_CONSTRUCTION)} is still '
-                'being built; set this again once /diagnostics shows engine_state "ready"')
+                f'an engine is still being built ({self.engine_state}); set '
+                f'{"/".join(ENGINE_CONSTRUCTION)} again once /diagnostics shows engine_state '
+                '"ready"')
         settings = {name: candidate[name] for name in ENGINE_SETTINGS if name in changed}
         if settings:
             self._engine.configure(**settings)
@@ -262,6 +271,11 @@ class StereoNode(Node):
         self.engine_state = f'building an engine for {construction}'
         return threading.Thread(target=self._build_engine, args=(engine_arguments(candidate),),
                                 name='stereo_engine_builder', daemon=True)
+
+    def _building(self) -> bool:
+        """Say whether an engine build is prepared or running (under _build_lock to act on it)."""
+        builder = self._builder
+        return builder is not None and (builder.ident is None or builder.is_alive())
 
     def _start_build(self, parameters) -> None:
         """Start a prepared engine build, now that rclpy holds the new parameter values.
@@ -281,14 +295,17 @@ class StereoNode(Node):
             # Run-time settings changed while it was being built apply to it too.
             engine.configure(**{name: self._settings[name] for name in ENGINE_SETTINGS})
         except Exception as error:  # a bad weights file, an unavailable device, ...
+            restore = [Parameter(name, value=value) for name, value in serving.items()
+                       if self._settings[name] != value]
             self.engine_state = (f'the last engine build failed ({type(error).__name__}: '
                                  f'{error}); serving the previous engine')
-            self.get_logger().error(f'cannot build the engine for {arguments}: '
-                                    f'{type(error).__name__}: {error}; the previous engine '
-                                    f'keeps serving and {", ".join(serving)} are set back')
+            self.get_logger().error(
+                f'cannot build the engine for {arguments}: {type(error).__name__}: {error}; '
+                'the previous engine keeps serving' + (
+                    f' and {", ".join(p.name for p in restore)} are set back' if restore else ''))
             self._target = serving
-            self.set_parameters([Parameter(name, value=value) for name, value in serving.items()
-                                 if self._settings[name] != value])
+            if restore:
+                self.set_parameters(restore)
             return
         self._engine = engine  # the next frame takes it; the old one goes with the last
         self._serving = {name: arguments[name] for name in ENGINE_CONSTRUCTION}
@@ -321,14 +338,51 @@ class StereoNode(Node):
         try:
             result = self._engine.infer(left, right, color_order='rgb')
         except Exception as error:  # engine failures (CUDA OOM too) skip the frame only
-            self._skip(INFERENCE, f'inference failed ({type(error).__name__}): {error}')
+            reason = f'inference failed ({type(error).__name__}): {error}'
+            self._count_engine_failure(reason)  # decides on a rebuild before the skip counts
+            self._skip(INFERENCE, reason)
             return None
+        self._engine_failures = self._failures_toward_rebuild = 0
         if result.disparity.shape != left.shape[:2]:
             self._skip(OUTPUT, f'engine returned a {result.disparity.shape} disparity for a '
                                f'{left.shape[:2]} image; its results must be at the input '
                                'resolution')
             return None
         return arrived, started, decode_ms, left_image.header, left_info, left, camera, result
+
+    def _count_engine_failure(self, reason: str) -> None:
+        """Count a failed inference; rebuild the engine after enough of them in a row.
+
+        A device that lost its context or memory, or a runtime left in a bad state, often
+        recovers with a fresh engine. Failures while a build is under way do not count:
+        each new engine gets its own engine_failures_before_rebuild tries.
+        """
+        self._engine_failures += 1
+        self._engine_error = reason
+        limit = self._settings['engine_failures_before_rebuild']
+        with self._build_lock:
+            if self._building():
+                self._failures_toward_rebuild = 0
+                return
+            self._failures_toward_rebuild += 1
+            if self._failures_toward_rebuild < limit:
+                return
+            self._failures_toward_rebuild = 0
+            self._engine_rebuilds += 1
+            failures = self._engine_failures
+            self.engine_state = f'rebuilding the engine after {failures} failures in a row'
+            self._builder = threading.Thread(
+                target=self._build_engine,
+                args=(engine_arguments({**self._settings, **self._serving}),),
+                name='stereo_engine_builder', daemon=True)
+            self._builder.start()
+        self.get_logger().error(
+            f'the engine {describe_engine(self._engine)} failed {failures} times in a row '
+            f'(last: {reason}); rebuilding it with the same parameters (rebuild '
+            f'{self._engine_rebuilds}) on a thread of its own while this one keeps trying. If '
+            'it goes on failing, check the device (driver, free memory, other processes on '
+            f'it), or set backend (now {self._serving["backend"]!r}) to another of '
+            f'{", ".join(BACKENDS)}, or another device/backend_device')
 
     def _publish_frames(self):
         """Output thread: build and publish each inferred frame's messages."""
@@ -391,6 +445,7 @@ class StereoNode(Node):
         stats = self._stats
         since_error = stats.seconds_since_error()
         recent_error = since_error is not None and since_error < RECENT_ERROR_S
+        failures = self._engine_failures
         values = {
             'rate_hz': f'{stats.rate_hz():.2f}',
             **{f'latency_{name}_ms': f'{value:.1f}'
@@ -405,6 +460,8 @@ class StereoNode(Node):
             'last_callback_error': self._guard.last_error,
             'synchronizer_resets': str(self._inputs.resets),
             'engine_state': self.engine_state,
+            'consecutive_engine_failures': str(failures),
+            'engine_rebuilds': str(self._engine_rebuilds),
             'device': str(self._engine.device),
             'precision': str(self._engine.precision),
             'synchronizer': self._inputs.implementation,
@@ -413,10 +470,19 @@ class StereoNode(Node):
         unpaired = self._inputs.unpaired_messages()
         if unpaired is not None:
             values['unpaired_messages'] = str(unpaired)
+        if failures >= self._settings['engine_failures_before_rebuild']:
+            level = DiagnosticStatus.ERROR
+            doing = ('and is being rebuilt' if self._building()
+                     else f'(engine_state: {self.engine_state})')
+            message = (f'the engine failed {failures} times in a row {doing}; '
+                       f'last: {self._engine_error}')
+        elif recent_error:
+            level, message = DiagnosticStatus.WARN, f'skipping frames: {stats.last_error}'
+        else:
+            level, message = DiagnosticStatus.OK, 'running'
         status = DiagnosticStatus(
-            level=DiagnosticStatus.WARN if recent_error else DiagnosticStatus.OK,
-            name=f'{self.get_fully_qualified_name()}: stereo matching',
-            message=f'skipping frames: {stats.last_error}' if recent_error else 'running',
+            level=level, name=f'{self.get_fully_qualified_name()}: stereo matching',
+            message=message,
             hardware_id=str(self._engine.device),
             values=[KeyValue(key=key, value=value) for key, value in values.items()])
         array = DiagnosticArray(status=[status])
