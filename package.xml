@@ -19,6 +19,8 @@
 
   <exec_depend>rosidl_default_runtime</exec_depend>
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>stereo_msgs</exec_depend>
@@ -32,7 +34,8 @@
   <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-skimage</exec_depend>
-  <!-- torch, torchvision, timm, rosbags and mcap have no rosdep keys: install them with pip (README). -->
+  <!-- torch, torchvision, timm, rosbags and mcap have no rosdep keys: install them with pip
+       (docs/installation.md), and onnx, onnxruntime and openvino for the exported backends. -->
 
   <test_depend>ament_cmake_pytest</test_depend>
   <test_depend>python3-pytest</test_depend>

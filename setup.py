@@ -38,8 +38,8 @@ setup(
         share_files('launch', '*.py'),
     ],
     install_requires=[
-        'numpy', 'opencv-python-headless', 'torch', 'timm', 'rosbags', 'mcap', 'pyyaml', 'tqdm',
-        'matplotlib', 'scikit-image', 'onnx', 'onnxruntime', 'openvino',
+        'numpy', 'opencv-python-headless', 'torch', 'torchvision', 'timm', 'rosbags', 'mcap',
+        'pyyaml', 'tqdm', 'matplotlib', 'scikit-image', 'onnx', 'onnxruntime', 'openvino',
     ],
     extras_require={'test': ['pytest']},
 )

@@ -4,7 +4,7 @@
     source .env.sh && python scripts/fuzz_node.py [--messages 20000] [--seed 0]
 
 It starts the installed stereo_node (real engine, bundled weights, CPU) in a private DDS
-domain and sends it a seeded stream of malformed messages (wave_stereo_ros.ros.fuzz_inputs)
+domain and sends it a seeded stream of malformed messages (wave_stereo_ros.tools.fuzz_inputs)
 with a valid set after every three malformed items, waiting for each valid set's answer.
 Then it overloads the node with valid sets at twice the engine's own rate and measures
 latency and drops. It prints one report and exits 1 if the node crashed or stalled, published
@@ -158,7 +158,7 @@ def main(argv=None) -> int:
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     from tqdm import tqdm
 
-    from wave_stereo_ros.ros.fuzz_inputs import FuzzInputs
+    from wave_stereo_ros.tools.fuzz_inputs import FuzzInputs
 
     log_path = Path(tempfile.mkdtemp(prefix='fuzz_node_')) / 'stereo_node.log'
     node = start_node(args, log_path)

@@ -27,13 +27,13 @@ except ImportError:
     print("onnxruntime is not installed: the ONNX Runtime rows will fail")
 PY
 echo "== parity fixture (160x320, 8 iterations) vs torch fp32 =="
-timeout 110 "$python" -u -m wave_stereo_ros.inference.parity_check --cache-dir "$cache" \
+timeout 110 "$python" -u -m wave_stereo_ros.tools.parity_check --cache-dir "$cache" \
   torch:fp32 torch:fp16 torch:bf16 onnxruntime/cuda:fp32 onnxruntime/cuda:fp16 \
   onnxruntime/tensorrt:fp32 onnxruntime/tensorrt:fp16 || echo "parity_check exited $?"
 echo "== speed, 736x1280, 8 iterations =="
-timeout 160 "$python" -u -m wave_stereo_ros.inference.backend_benchmark --sizes 736x1280 \
+timeout 160 "$python" -u -m wave_stereo_ros.tools.backend_benchmark --sizes 736x1280 \
   --iterations 8 --rounds 2 --repeats 5 --threads 4 --worker-timeout 60 --cache-dir "$cache" \
-  --json "$out/gpu_speed_736x1280.json" || echo "benchmark exited $?"
+  --json "$out/gpu_speed_736x1280.json" || echo "backend_benchmark exited $?"
 echo "== the node's overhead, 1280x720, torch on CUDA, every output subscribed =="
 if [[ -f .env.sh ]]; then
   set +u
@@ -42,8 +42,8 @@ if [[ -f .env.sh ]]; then
   set -u
 fi
 if "$python" -c 'import rclpy, wave_stereo_ros.msg' 2>/dev/null; then
-  timeout 90 "$python" -u -m wave_stereo_ros.ros.benchmark_node --width 1280 --height 720 \
-    --device cuda --frames 5 --all-outputs || echo "benchmark_node exited $?"
+  timeout 90 "$python" -u -m wave_stereo_ros.tools.node_benchmark --width 1280 --height 720 \
+    --device cuda --frames 5 --all-outputs || echo "node_benchmark exited $?"
 else
   echo "skipped: rclpy and the generated wave_stereo_ros.msg are not importable with $python" \
        "(run scripts/setup.sh there first)"

@@ -10,12 +10,12 @@ import math
 import re
 
 import pytest
-from test_evaluate import write_shifted_pair_bag
+from helpers.bags import write_shifted_pair_bag
 
-from wave_stereo_ros.inference import backend_benchmark, benchmark, capabilities
+from wave_stereo_ros.inference import capabilities
 from wave_stereo_ros.machine import cpu_name
-from wave_stereo_ros.offline import benchmark as offline_benchmark
 from wave_stereo_ros.pipeline.bagio import open_reader
+from wave_stereo_ros.tools import backend_benchmark, engine_benchmark, replay_benchmark
 
 NUMBER = r"(-?\d+(?:\.\d+)?)"
 
@@ -33,7 +33,7 @@ def line_starting(out, prefix):
 
 
 def test_benchmark_pair_has_the_positive_disparity_it_is_made_with():
-    left, right = benchmark.stereo_pair(8, 40, shift=12)
+    left, right = engine_benchmark.stereo_pair(8, 40, shift=12)
     assert left.shape == right.shape == (8, 40, 3)
     # d = x_left - x_right: the left pixel at x is the right one at x - 12.
     assert (left[:, 12:] == right[:, :-12]).all()
@@ -41,8 +41,8 @@ def test_benchmark_pair_has_the_positive_disparity_it_is_made_with():
 
 
 def test_engine_benchmark_reports_latency_memory_stages_and_throughput(capsys):
-    assert benchmark.main(["--height", "64", "--width", "96", "--iterations", "2",
-                           "--device", "cpu", "--repeats", "2", "--warmup", "1"]) is None
+    assert engine_benchmark.main(["--height", "64", "--width", "96", "--iterations", "2",
+                                  "--device", "cpu", "--repeats", "2", "--warmup", "1"]) is None
     out = capsys.readouterr().out
     assert out.startswith("WAVE-Stereo 64x96, 2 iterations, cpu fp32, ")
     assert ", 2 runs, load average " in out
@@ -55,8 +55,9 @@ def test_engine_benchmark_reports_latency_memory_stages_and_throughput(capsys):
     assert network_min <= network_median <= total_median and total_min <= total_median
     rss, = numbers(line_starting(out, "peak process RSS"))
     assert rss > 0
-    stage_lines = out.split("stage breakdown")[1].splitlines()[1:1 + len(benchmark.STAGE_LABELS)]
-    for line, label in zip(stage_lines, benchmark.STAGE_LABELS.values()):
+    labels = engine_benchmark.STAGE_LABELS
+    stage_lines = out.split("stage breakdown")[1].splitlines()[1:1 + len(labels)]
+    for line, label in zip(stage_lines, labels.values()):
         assert line.strip().startswith(label), (line, label)
         ms = numbers(line[len("    ") + len(label):])[0]
         assert math.isfinite(ms) and ms > 0, line  # every stage ran under its profiler label
@@ -77,7 +78,7 @@ def test_engine_benchmark_reports_latency_memory_stages_and_throughput(capsys):
 
 
 def test_backend_benchmark_table_has_a_row_per_configuration(tmp_path, capsys, monkeypatch):
-    # The `benchmark` console script; the torch backend runs (onnxruntime's export costs
+    # The `backend_benchmark` console script; the torch backend runs (onnxruntime's export costs
     # several more seconds, and test_export covers that backend), and OpenVINO bf16 is made
     # to look as on an AVX2-only CPU: listed as not available, while the rest still runs.
     monkeypatch.setattr(capabilities, "openvino_capabilities",
@@ -111,6 +112,13 @@ def test_backend_benchmark_table_has_a_row_per_configuration(tmp_path, capsys, m
     assert cells[4:] == ["0", "0", "100.00", "100.00"]
 
 
+def test_the_deprecated_benchmark_name_says_so_and_runs_the_backend_benchmark(capsys,
+                                                                             monkeypatch):
+    monkeypatch.setattr(backend_benchmark, "main", lambda argv=None: ("ran", argv))
+    assert backend_benchmark.deprecated_main(["--rounds", "1"]) == ("ran", ["--rounds", "1"])
+    assert "deprecated name, use backend_benchmark" in capsys.readouterr().err
+
+
 def disparity_count(bag):
     reader = open_reader(bag)
     try:
@@ -123,8 +131,8 @@ def test_offline_benchmark_compares_replay_with_the_engine_alone(tmp_path, capsy
                                                                  auto_choice_on_cpu):
     input_bag = write_shifted_pair_bag(tmp_path / "in", 2)
     scratch = tmp_path / "scratch"
-    assert offline_benchmark.main([str(input_bag), str(scratch), "--device", "cpu",
-                                   "--iterations", "1"]) == 0
+    assert replay_benchmark.main([str(input_bag), str(scratch), "--device", "cpu",
+                                  "--iterations", "1"]) == 0
     out = capsys.readouterr().out
     chosen = auto_choice_on_cpu  # the tools' defaults: auto
     assert line_starting(out, "device").strip() == (
@@ -147,7 +155,7 @@ TABLE_HEADER = "frame  decode  inference  cloud  total  overhead  end-to-end  e2
 
 
 def node_table(out):
-    """Read benchmark_node's per-frame table as {label: [7 values in ms]}."""
+    """Read node_benchmark's per-frame table as {label: [7 values in ms]}."""
     lines = out.splitlines()
     start = lines.index(TABLE_HEADER) + 1
     table = {}
@@ -172,9 +180,9 @@ def check_node_row(row, stand_in_ms=None):
 
 def test_benchmark_node_with_the_real_engine_prints_one_row_per_frame(capsys,
                                                                       auto_choice_on_cpu):
-    from wave_stereo_ros.ros import benchmark_node
+    from wave_stereo_ros.tools import node_benchmark
 
-    assert benchmark_node.main(["--width", "96", "--height", "64", "--frames", "1",
+    assert node_benchmark.main(["--width", "96", "--height", "64", "--frames", "1",
                                 "--device", "cpu", "--iterations", "1"]) == 0
     out = capsys.readouterr().out
     chosen = auto_choice_on_cpu  # the node's defaults: auto
@@ -196,9 +204,9 @@ def test_benchmark_node_with_the_real_engine_prints_one_row_per_frame(capsys,
 
 
 def test_benchmark_node_stand_in_streams_and_reports_throughput(capsys):
-    from wave_stereo_ros.ros import benchmark_node
+    from wave_stereo_ros.tools import node_benchmark
 
-    assert benchmark_node.main(["--width", "96", "--height", "64", "--frames", "1",
+    assert node_benchmark.main(["--width", "96", "--height", "64", "--frames", "1",
                                 "--stand-in-ms", "5", "--all-outputs",
                                 "--stream-seconds", "1"]) == 0
     out = capsys.readouterr().out

@@ -54,8 +54,9 @@ def test_stereo_node_runs_the_way_ros2_run_finds_it(ros_executable):
 
 def test_every_console_script_has_a_launcher_with_a_working_interpreter(ros_executable):
     scripts = console_scripts()
+    # `benchmark` is the deprecated alias of `backend_benchmark`, kept for one release.
     assert set(scripts) == {'stereo_node', 'play_bag', 'replay_bag', 'evaluate', 'dataset_to_bag',
-                            'train', 'export', 'benchmark'}
+                            'train', 'export', 'backend_benchmark', 'benchmark'}
     for name, target in scripts.items():
         text = ros_executable(name).read_text()
         interpreter = Path(text.splitlines()[0].removeprefix('#!'))

@@ -14,65 +14,15 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from test_datasets import BUILDERS, HAS_NONOCC, expected_gt, ground_truth, nonocc_mask
+from helpers.bags import write_shifted_pair_bag
+from helpers.datasets import BUILDERS, HAS_NONOCC, expected_gt, ground_truth, nonocc_mask
+from helpers.engines import ErrorPatternEngine
+from helpers.images import SHIFT_PX, shifted_pair
 
-from wave_stereo_ros.inference.result import StereoResult
 from wave_stereo_ros.offline import dataset_to_bag, evaluate, replay_bag, visualize
 from wave_stereo_ros.offline.datasets import FORMATS
-from wave_stereo_ros.offline.datasets._common import finish_sample
 from wave_stereo_ros.offline.replay_bag import ReplayOptions, replay
 from wave_stereo_ros.pipeline.bagio import BagError
-
-ROW_ERRORS = (0.5, -1.5, 2.5, -3.25, np.nan)
-SHIFT_PX = 8  # disparity of the shifted pairs below (raw d = xL − xR)
-
-
-class ErrorPatternEngine:
-    """Deterministic stand-in for StereoEngine: ground truth plus the row-class errors."""
-
-    device = "stub"
-    precision = "fp32"
-
-    def __init__(self):
-        self.calls = 0
-
-    def configure(self, **settings):
-        pass
-
-    def infer(self, left, right, color_order="rgb"):
-        assert color_order == "rgb" and left.dtype == np.uint8 and left.shape == right.shape
-        self.calls += 1
-        height, width = left.shape[:2]
-        prediction = np.nan_to_num(ground_truth(height, width), nan=61.0)
-        prediction += np.array(ROW_ERRORS, np.float32)[np.arange(height) % 5][:, None]
-        return StereoResult(disparity=prediction.astype(np.float32),
-                            confidence=np.full((height, width), 0.5, np.float32),
-                            network_size=(height, width), scale=1.0, iterations=8,
-                            pgcp_injections=2, device=self.device, precision=self.precision,
-                            timings_ms={"total": 1.0})
-
-
-def shifted_pair(seed, height=64, width=96, shift=SHIFT_PX):
-    """Return a smooth random texture seen with disparity ``shift`` everywhere, and its GT.
-
-    The left view's first ``shift`` columns have no match in the right view: unknown GT.
-    """
-    rng = np.random.default_rng(seed)
-    wide = cv2.GaussianBlur(rng.integers(0, 256, (height, width + shift, 3)).astype(np.float32),
-                            (0, 0), 1.0)
-    wide = (255 * (wide - wide.min()) / (wide.max() - wide.min())).astype(np.uint8)
-    gt = np.full((height, width), float(shift), np.float32)
-    gt[:, :shift] = np.nan
-    return np.ascontiguousarray(wide[:, :width]), np.ascontiguousarray(wide[:, shift:]), gt
-
-
-def write_shifted_pair_bag(path, frames, height=64, width=96):
-    """Write ``frames`` shifted pairs with GT as dataset_to_bag does (cx offset 2 px, f 80 px)."""
-    samples = [finish_sample(f"shifted{index}", *shifted_pair(index, height, width), None,
-                             80.0, 0.1, width / 2, width / 2 - 2.0, height / 2)
-               for index in range(frames)]
-    assert dataset_to_bag.write_bag(samples, path) == frames
-    return path
 
 
 def expected_metrics(gt, mask=None):

@@ -24,6 +24,7 @@ from wave_stereo_ros.model.upsampling import (
     _select_by_mask,
     context_upsample,
 )
+from wave_stereo_ros.tools import export as export_command
 
 FIXTURE = Path(__file__).resolve().parent / "data" / "parity_motorcycle_160x320.npz"
 
@@ -213,7 +214,7 @@ def test_unavailable_providers_devices_and_precisions_are_clear_errors(settings,
 
 def test_export_command_writes_checks_and_reports_agreement(tmp_path, capsys):
     out = tmp_path / "wave.onnx"
-    assert export_module.main([str(out), "--size", "64x96", "--iterations", "1"]) == 0
+    assert export_command.main([str(out), "--size", "64x96", "--iterations", "1"]) == 0
     printed = capsys.readouterr().out
     assert "onnx.checker passed" in printed and "disparity: max |Δ|" in printed
     info = json.loads(out.with_suffix(".json").read_text())
@@ -221,5 +222,5 @@ def test_export_command_writes_checks_and_reports_agreement(tmp_path, capsys):
     assert info["weights_sha256_of"] == "file" and info["pgcp_every"] == 3
     assert info["agreement_with_torch"]["disparity"]["within_0.01"] == 1.0
     assert info["agreement_with_torch"]["disparity"]["max_abs"] < 1e-3
-    assert export_module.main([str(tmp_path / "bad.onnx"), "--size", "64x90"]) == 2
+    assert export_command.main([str(tmp_path / "bad.onnx"), "--size", "64x90"]) == 2
     assert "multiples of 32" in capsys.readouterr().err

@@ -2,397 +2,53 @@
 
 The node under test runs in its own rclpy context and executor thread, with an injected
 engine; the test's publisher node (`stereo_source`) and subscriber node (`stereo_sink`) live
-in a second context, so every message crosses DDS between two participants. The engine is a
-deterministic winner-take-all matcher: on the synthetic pair below it recovers the known
-disparity exactly, so the published numbers can be checked against the geometry. One test
-runs the real StereoEngine with seeded random weights (the bundled file hidden), where
-only shapes and settings matter.
+in a second context, so every message crosses DDS between two participants (the harness is
+``helpers.node_harness``). The engine is a deterministic winner-take-all matcher: on the
+synthetic pair of ``helpers.stereo_messages`` it recovers the known disparity exactly, so the
+published numbers can be checked against the geometry. One test runs the real StereoEngine
+with seeded random weights (the bundled file hidden), where only shapes and settings matter.
 """
 
-import contextlib
 import logging
-import threading
 import time
 
 import cv2
 import numpy as np
 import pytest
 from builtin_interfaces.msg import Time
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from rclpy.node import Node
-from rclpy.parameter import Parameter, parameter_value_to_python
-from rclpy.parameter_client import AsyncParameterClient
-from rclpy.qos import QoSProfile, ReliabilityPolicy
-from rclpy_harness import SpinningContext, wait_until
-from sensor_msgs.msg import CameraInfo, Image, PointCloud2
-from stereo_msgs.msg import DisparityImage
+from diagnostic_msgs.msg import DiagnosticStatus
+from helpers.node_harness import RELIABLE, SYNCHRONIZERS, TIMEOUT, Harness, synchronizer
+from helpers.rclpy_harness import wait_until
+from helpers.stereo_messages import (
+    BAND_DISPARITY,
+    BASELINE,
+    CX_LEFT,
+    CX_RIGHT,
+    CY,
+    FX,
+    HEIGHT,
+    WIDTH,
+    camera_info,
+    cloud_array,
+    disparity_array,
+    image_msg,
+    stereo_set,
+    synthetic_pair,
+)
+from rclpy.qos import ReliabilityPolicy
 
-from wave_stereo_ros.inference.result import StereoResult
-from wave_stereo_ros.msg import StereoInferenceInfo
-from wave_stereo_ros.ros import stereo_inputs, stereo_node
-from wave_stereo_ros.ros.stereo_node import StereoNode
+from wave_stereo_ros.ros import stereo_node
 
-HEIGHT, WIDTH = 48, 64
-FX = 100.0
-BASELINE = 0.1
-CX_LEFT, CX_RIGHT, CY = 31.5, 29.5, 23.5  # cx offset 2 px, subtracted from published d
-BAND_DISPARITY = (4, 10)  # raw disparity of the top and bottom half
 MAX_DISPARITY = 16
-TIMEOUT = 20.0
-RELIABLE = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
-
-
-# The scene -------------------------------------------------------------------------------
-
-def synthetic_pair(height=HEIGHT, width=WIDTH, seed=0):
-    """Random texture whose right view is the left shifted by a per-band disparity."""
-    rng = np.random.default_rng(seed)
-    left = rng.integers(0, 256, (height, width, 3), dtype=np.uint8)
-    right = rng.integers(0, 256, (height, width, 3), dtype=np.uint8)
-    truth = np.full((height, width), np.nan, dtype=np.float32)
-    for row in range(height):
-        d = BAND_DISPARITY[0] if row < height // 2 else BAND_DISPARITY[1]
-        right[row, :width - d] = left[row, d:]
-        truth[row, d:] = d
-    return left, right, truth
-
-
-def image_msg(array, stamp, encoding='rgb8', frame_id='left_optical'):
-    msg = Image()
-    msg.header.stamp = stamp
-    msg.header.frame_id = frame_id
-    msg.height, msg.width = array.shape[:2]
-    msg.encoding = encoding
-    msg.step = array.nbytes // array.shape[0]
-    msg.data = array.tobytes()
-    return msg
-
-
-def camera_info(stamp, width=WIDTH, height=HEIGHT, right=False, baseline=BASELINE):
-    msg = CameraInfo()
-    msg.header.stamp = stamp
-    msg.header.frame_id = 'right_optical' if right else 'left_optical'
-    msg.width, msg.height = width, height
-    cx = CX_RIGHT if right else CX_LEFT
-    msg.k = [FX, 0.0, cx, 0.0, FX, CY, 0.0, 0.0, 1.0]
-    msg.r = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
-    msg.p = [FX, 0.0, cx, -FX * baseline if right else 0.0, 0.0, FX, CY, 0.0, 0.0, 0.0, 1.0,
-             0.0]
-    return msg
-
-
-def stereo_set(stamp, left=None, right=None):
-    if left is None:
-        left, right, _ = synthetic_pair()
-    return [image_msg(left, stamp), image_msg(right, stamp, frame_id='right_optical'),
-            camera_info(stamp, left.shape[1], left.shape[0]),
-            camera_info(stamp, left.shape[1], left.shape[0], right=True)]
-
-
-# The engine stand-in --------------------------------------------------------------------
-
-def winner_take_all(left, right, max_disparity):
-    """Integer disparity by 5x1 SAD matching; NaN where no shift matches exactly."""
-    gray_left = left.astype(np.float32).mean(axis=2)
-    gray_right = right.astype(np.float32).mean(axis=2)
-    height, width = gray_left.shape
-    costs = np.full((max_disparity + 1, height, width), np.inf, dtype=np.float32)
-    for d in range(min(max_disparity, width - 1) + 1):
-        difference = np.abs(gray_left[:, d:] - gray_right[:, :width - d])
-        costs[d, :, d:] = cv2.boxFilter(difference, -1, (5, 1), borderType=cv2.BORDER_REPLICATE)
-    best = costs.argmin(axis=0)
-    best_cost = costs.min(axis=0)
-    disparity = np.where(best_cost < 0.5, best.astype(np.float32), np.float32(np.nan))
-    confidence = np.where(np.isfinite(best_cost), np.exp(-best_cost / 8.0), 0.0)
-    return disparity, confidence.astype(np.float32)
-
-
-class StubEngine:
-    """Deterministic StereoEngine stand-in with switches for delay and failure."""
-
-    def __init__(self, weights, device, precision, backend, backend_device, **settings):
-        self.device = 'stub' if device == 'auto' else device
-        self.precision = 'fp32' if precision == 'auto' else precision  # as a CPU without bf16
-        self.backend = 'stub' if backend == 'auto' else backend
-        self.settings = settings  # the run-time ones: iterations, max_disparity, ...
-        self.delay_s = 0.0
-        self.gate = threading.Event()  # cleared: infer waits until the test sets it
-        self.gate.set()
-        self.inferring = False
-        self.error = None
-        self.confidence = None  # a test-chosen confidence map replaces the computed one
-        self.crop_result = False  # misbehave: return results one row short
-        self.frames = 0
-
-    def configure(self, **settings):
-        if settings.get('upsample_mode', 'standard') not in ('standard', 'consistency_guided'):
-            raise ValueError(f"unknown upsample_mode {settings['upsample_mode']!r}")
-        self.settings.update(settings)
-
-    def infer(self, left, right, color_order='rgb'):
-        assert color_order == 'rgb' and left.dtype == np.uint8 and left.shape[2] == 3
-        if self.error is not None:
-            raise self.error
-        self.inferring = True
-        self.gate.wait()
-        time.sleep(self.delay_s)
-        self.inferring = False
-        started = time.perf_counter()
-        disparity, confidence = winner_take_all(left, right, self.settings['max_disparity'])
-        if self.confidence is not None:
-            confidence = self.confidence
-        if self.crop_result:
-            disparity, confidence = disparity[1:], confidence[1:]
-        self.frames += 1
-        iterations, every = self.settings['iterations'], self.settings['pgcp_every']
-        return StereoResult(
-            disparity=disparity, confidence=confidence, network_size=left.shape[:2], scale=1.0,
-            iterations=iterations,
-            pgcp_injections=0 if every == 0 else len(range(0, iterations, every)),
-            device=self.device, precision=self.precision,
-            timings_ms={'total': (time.perf_counter() - started) * 1e3 + self.delay_s * 1e3})
-
-
-class StubFactory:
-    """Builds StubEngines like StereoEngine's constructor; refuses the device 'tpu'.
-
-    A build waits while `gate` is cleared (`waiting` says so), to test builds in progress.
-    """
-
-    def __init__(self):
-        self.engines = []
-        self.gate = threading.Event()
-        self.gate.set()
-        self.waiting = False
-
-    def __call__(self, **arguments):
-        self.waiting = True
-        self.gate.wait()
-        self.waiting = False
-        if arguments['device'] == 'tpu':
-            raise ValueError("device 'tpu' is not supported; use 'auto', 'cpu' or 'cuda[:N]'")
-        self.engines.append(StubEngine(**arguments))
-        return self.engines[-1]
-
-    @property
-    def current(self):
-        return self.engines[-1]
-
-
-# Harness -------------------------------------------------------------------------------
-
-class Sink:
-    """The subscriber node: records every output with its arrival time."""
-
-    TOPICS = {
-        'disparity': DisparityImage,
-        'depth': Image,
-        'depth/camera_info': CameraInfo,
-        'points2': PointCloud2,
-        'disparity/color': Image,
-        'confidence': Image,
-        'stereo_node/inference_info': StereoInferenceInfo,
-        '/diagnostics': DiagnosticArray,
-    }
-
-    def __init__(self, spinner, namespace):
-        self.node = spinner.add(Node('stereo_sink', context=spinner.context,
-                                     namespace=namespace))
-        self.received = {topic: [] for topic in self.TOPICS}
-        self.lock = threading.Lock()
-        self.subscriptions = {}
-        for topic in self.TOPICS:
-            self.subscribe(topic)
-
-    def subscribe(self, topic):
-        def record(msg, topic=topic):
-            with self.lock:
-                self.received[topic].append((time.time(), msg))
-
-        self.subscriptions[topic] = self.node.create_subscription(
-            self.TOPICS[topic], topic, record, RELIABLE)
-
-    def unsubscribe(self, topic):
-        self.node.destroy_subscription(self.subscriptions.pop(topic))
-
-    def messages(self, topic):
-        with self.lock:
-            return [msg for _, msg in self.received[topic]]
-
-    def stamped(self, topic, stamp):
-        for msg in self.messages(topic):
-            if msg.header.stamp == stamp:
-                return msg
-        return None
-
-    def wait_stamped(self, topic, stamp, timeout=TIMEOUT):
-        return wait_until(lambda: self.stamped(topic, stamp), timeout, f'{topic} at {stamp}')
-
-    def diagnostics(self, predicate=lambda status: True, since=None, timeout=TIMEOUT):
-        """Key/value dict (plus 'level') of the first /diagnostics matching `predicate`.
-
-        Only statuses stamped after `since` (seconds, default now) count.
-        """
-        since = time.time() if since is None else since
-
-        def matching():
-            for msg in self.messages('/diagnostics'):
-                if msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9 <= since:
-                    continue
-                status = msg.status[0]
-                if not status.name.startswith(f'{self.node.get_namespace()}/stereo_node:'):
-                    continue  # another harness's node
-                values = {value.key: value.value for value in status.values}
-                values['level'] = status.level
-                if predicate(values):
-                    return values
-            return None
-
-        return wait_until(matching, timeout, 'matching diagnostics')
-
-
-class Source:
-    """The publisher node: one publisher per input of the stereo node."""
-
-    TOPICS = ('left/image_rect', 'right/image_rect', 'left/camera_info', 'right/camera_info')
-
-    def __init__(self, spinner, namespace):
-        self.node = spinner.add(Node('stereo_source', context=spinner.context,
-                                     namespace=namespace))
-        self.publishers = [
-            self.node.create_publisher(Image if 'image' in topic else CameraInfo, topic,
-                                       QoSProfile(depth=10,
-                                                  reliability=ReliabilityPolicy.RELIABLE))
-            for topic in self.TOPICS]
-        self.sequence = 0
-
-    def stamp(self):
-        """Return a fresh wall-clock stamp, unique per call."""
-        self.sequence += 1
-        sec, nanosec = divmod(time.time_ns() + self.sequence, 10**9)
-        return Time(sec=sec, nanosec=nanosec)
-
-    def publish(self, messages):
-        for publisher, msg in zip(self.publishers, messages):
-            if msg is not None:
-                publisher.publish(msg)
-
-
-class Harness:
-    """stereo_node with a stub engine in one context; source and sink in another.
-
-    Each harness has its own namespace, so two of them never hear each other.
-    """
-
-    def __init__(self, engine_factory=None, namespace='/stub', **parameters):
-        self.factory = engine_factory or StubFactory()
-        self.node_side = SpinningContext()
-        overrides = [Parameter(name, value=value) for name, value in parameters.items()]
-        self.node = self.node_side.add(StereoNode(
-            self.factory, context=self.node_side.context, namespace=namespace,
-            parameter_overrides=overrides))
-        self.test_side = SpinningContext()
-        self.source = Source(self.test_side, namespace)
-        self.sink = Sink(self.test_side, namespace)
-        self.parameters = AsyncParameterClient(self.sink.node, 'stereo_node')
-        self.wait_connected()
-
-    def wait_connected(self):
-        wait_until(lambda: all(p.get_subscription_count() > 0 for p in self.source.publishers),
-                   what='the node to subscribe to every input')
-        wait_until(lambda: all(self.sink.node.count_publishers(topic) > 0
-                               for topic in Sink.TOPICS), what='the node\'s publishers')
-        wait_until(lambda: self.node._disparity_pub.get_subscription_count() > 0
-                   and self.node._cloud_pub.get_subscription_count() > 0,
-                   what='the node to see the sink')
-        assert self.parameters.wait_for_services(TIMEOUT)
-
-    def send(self, left=None, right=None, messages=None):
-        """Publish one set (the synthetic pair by default) and return its stamp."""
-        stamp = self.source.stamp()
-        if messages is None:
-            messages = stereo_set(stamp, left, right)
-        else:
-            messages = messages(stamp)
-        self.source.publish(messages)
-        return stamp
-
-    def frame(self, timeout=TIMEOUT, **kwargs):
-        """Send sets until one comes back (best-effort inputs may lose the first).
-
-        It returns once the node has also counted the frame, which it does after the last
-        of the frame's outputs.
-        """
-        deadline = time.monotonic() + timeout
-        processed = self.node._stats.processed
-        while time.monotonic() < deadline:
-            stamp = self.send(**kwargs)
-            try:
-                disparity = self.sink.wait_stamped('disparity', stamp, timeout=1.0)
-            except AssertionError:
-                continue
-            wait_until(lambda: self.node._stats.processed > processed,
-                       what='the node to count the frame')
-            return stamp, disparity
-        raise AssertionError('no disparity came back')
-
-    def set(self, **values):
-        """Set parameters through the node's service; return the SetParametersResults."""
-        future = self.parameters.set_parameters(
-            [Parameter(name, value=value) for name, value in values.items()])
-        wait_until(future.done, what='set_parameters')
-        return future.result().results
-
-    def set_ok(self, **values):
-        results = self.set(**values)
-        assert all(result.successful for result in results), [r.reason for r in results]
-
-    def get(self, name):
-        future = self.parameters.get_parameters([name])
-        wait_until(future.done, what='get_parameters')
-        return parameter_value_to_python(future.result().values[0])
-
-    def close(self):
-        self.test_side.close()
-        self.node_side.close()
-
-
-SYNCHRONIZERS = {'message_filters': 'message_filters', 'fallback': 'wave_stereo_ros.pipeline.sync'}
-
-
-@contextlib.contextmanager
-def synchronizer(name):
-    """Make nodes created inside use the `name` synchroniser ('message_filters' or 'fallback')."""
-    with pytest.MonkeyPatch.context() as patch:
-        if name == 'fallback':
-            patch.setattr(stereo_inputs, 'message_filters', None)
-        elif stereo_inputs.message_filters is None:
-            pytest.skip('message_filters is not installed (a ROS install has it)')
-        yield SYNCHRONIZERS[name]
 
 
 @pytest.fixture(scope='module', params=sorted(SYNCHRONIZERS))
 def harness(request):
     with synchronizer(request.param) as implementation:
         harness = Harness(max_disparity=MAX_DISPARITY)
-        assert harness.node._inputs.implementation == implementation
+        assert harness.sink.diagnostics()['synchronizer'] == implementation
         yield harness
         harness.close()
-
-
-def disparity_array(msg):
-    image = msg.image
-    assert image.encoding == '32FC1'
-    rows = np.frombuffer(bytes(image.data), dtype=np.uint8).reshape(image.height, image.step)
-    return rows[:, :image.width * 4].copy().view(np.float32)
-
-
-def cloud_array(msg):
-    offsets = {field.name: field.offset for field in msg.fields}
-    raw = np.frombuffer(bytes(msg.data), dtype=np.uint8).reshape(msg.height, msg.row_step)
-    floats = raw[:, :msg.width * msg.point_step].copy().view(np.float32)
-    floats = floats.reshape(msg.height, msg.width, msg.point_step // 4)
-    return {name: floats[..., offset // 4] for name, offset in offsets.items()}
 
 
 # Tests ---------------------------------------------------------------------------------
@@ -530,14 +186,15 @@ def test_precision_change_builds_a_new_engine_while_the_old_one_serves(harness):
 
 
 def test_a_failed_engine_build_keeps_the_old_engine_and_sets_the_parameter_back(harness):
-    serving = harness.node._engine
+    engines, serving = len(harness.factory.engines), harness.factory.current
+    frames = serving.frames
     harness.set_ok(device='tpu')  # accepted; the build then fails on its own thread
     wait_until(lambda: harness.get('device') == 'auto', what='device to be set back')
     status = harness.sink.diagnostics(lambda v: 'build failed' in v['engine_state'])
     assert "device 'tpu' is not supported" in status['engine_state']
-    assert harness.node._engine is serving
     stamp, _ = harness.frame()
     assert harness.sink.wait_stamped('stereo_node/inference_info', stamp).device == 'stub'
+    assert len(harness.factory.engines) == engines and serving.frames > frames  # it served
 
 
 def test_parameters_return_while_an_inference_is_running(harness):
@@ -599,7 +256,7 @@ def test_compressed_image_transport_is_decoded_and_a_corrupt_payload_skipped(har
         valid = np.isfinite(truth)  # png is lossless: the same disparity as raw images
         np.testing.assert_allclose(disparity_array(disparity)[valid],
                                    truth[valid] - (CX_LEFT - CX_RIGHT))
-        skipped = harness.node._stats.problems_by_kind().get('payload', 0)
+        skipped = int(harness.sink.diagnostics().get('skipped.payload', 0))
         stamp = harness.source.stamp()
         truncated = png(left, stamp).data[:40]
         send(png(left, stamp, data=bytes(truncated)), png(right, stamp), stamp)
@@ -674,24 +331,22 @@ def test_expensive_outputs_only_with_subscribers_or_when_enabled(harness, monkey
 
     for topic in ('points2', 'depth', 'disparity/color', 'confidence'):
         harness.sink.unsubscribe(topic)
-    node = harness.node
-    wait_until(lambda: node._cloud_pub.get_subscription_count() == 0
-               and node._depth_pub.get_subscription_count() == 0
-               and node._color_pub.get_subscription_count() == 0
-               and node._confidence_pub.get_subscription_count() == 0,
+    wait_until(lambda: not any(harness.subscriptions_matched(topic) for topic in
+                               ('points2', 'depth', 'disparity/color', 'confidence')),
                what='the node to see the unsubscriptions')
     built.update({name: 0 for name in built})
-    stamp, _ = harness.frame()
+    depth_infos = len(harness.sink.messages('depth/camera_info'))
+    harness.frame()
     assert built == {'cloud plane': 0, 'colour plane': 0, 'confidence plane': 0,
                      'depth_image': 0}
-    time.sleep(0.3)
-    assert harness.sink.stamped('depth/camera_info', stamp) is None  # only beside a depth
 
     harness.sink.subscribe('depth')
     harness.set_ok(**{'depth.encoding': '16UC1'})
-    wait_until(lambda: node._depth_pub.get_subscription_count() > 0, what='resubscription')
-    stamp, _ = harness.frame()
-    depth = harness.sink.wait_stamped('depth', stamp)
+    wait_until(lambda: harness.subscriptions_matched('depth') > 0, what='resubscription')
+    barrier = harness.barrier('depth/camera_info')
+    # The camera_info of a depth image comes only beside one: none for the frame without.
+    harness.assert_only_barrier_answered('depth/camera_info', depth_infos, barrier)
+    depth = harness.sink.wait_stamped('depth', barrier[-1])
     assert (depth.encoding, depth.step) == ('16UC1', 2 * WIDTH)
     millimetres = np.frombuffer(bytes(depth.data), np.uint16).reshape(HEIGHT, WIDTH)
     assert millimetres[0, 20] == round(1000 * FX * BASELINE / (4 - (CX_LEFT - CX_RIGHT)))
@@ -701,15 +356,13 @@ def test_expensive_outputs_only_with_subscribers_or_when_enabled(harness, monkey
     harness.set_ok(**{'depth.encoding': '32FC1'})
 
     harness.sink.subscribe('points2')
-    wait_until(lambda: node._cloud_pub.get_subscription_count() > 0, what='resubscription')
+    wait_until(lambda: harness.subscriptions_matched('points2') > 0, what='resubscription')
     harness.set_ok(publish_point_cloud=False)
-    stamp, _ = harness.frame()
-    time.sleep(0.3)
-    assert harness.sink.stamped('points2', stamp) is None
+    clouds = len(harness.sink.messages('points2'))
+    harness.frame()
     assert built['cloud plane'] == 0
     harness.set_ok(publish_point_cloud=True)
-    stamp, _ = harness.frame()
-    harness.sink.wait_stamped('points2', stamp)
+    harness.assert_only_barrier_answered('points2', clouds, harness.barrier('points2'))
     for topic in ('disparity/color', 'confidence'):
         harness.sink.subscribe(topic)
 
@@ -798,45 +451,45 @@ NAN, INF = float('nan'), float('inf')
     (negative_baseline, 'non-positive baseline'),
 ])
 def test_malformed_input_is_skipped_and_the_node_keeps_answering(harness, make, text):
-    skipped_before = harness.node._stats.skipped
+    skipped_before = harness.node.skipped_frames
+    answers = len(harness.sink.messages('disparity'))
     sent_at = time.time()
-    bad = harness.send(messages=make)
+    harness.send(messages=make)
     status = harness.sink.diagnostics(
         lambda values: int(values['skipped_frames']) > skipped_before, since=sent_at)
     assert int(status['skipped_frames']) == skipped_before + 1
     assert text in status['last_error'], status['last_error']
     assert status['level'] == DiagnosticStatus.WARN  # while the error is recent
-    harness.frame()
-    assert harness.sink.stamped('disparity', bad) is None
+    harness.assert_only_barrier_answered('disparity', answers, harness.barrier())
 
 
 def test_engine_errors_such_as_cuda_out_of_memory_skip_the_frame(harness):
     torch = pytest.importorskip('torch')
     engine = harness.factory.current
     engine.error = torch.cuda.OutOfMemoryError('CUDA out of memory. Tried to allocate 2.00 GiB')
+    answers = len(harness.sink.messages('disparity'))
     sent_at = time.time()
-    bad = harness.send()
+    harness.send()
     status = harness.sink.diagnostics(
         lambda values: 'OutOfMemoryError' in values['last_error'], since=sent_at)
     assert 'CUDA out of memory' in status['last_error']
     engine.error = None
-    harness.frame()
-    assert harness.sink.stamped('disparity', bad) is None
+    harness.assert_only_barrier_answered('disparity', answers, harness.barrier())
 
 
 def test_engine_result_of_the_wrong_size_is_skipped(harness):
     engine = harness.factory.current
     engine.crop_result = True
+    answers = len(harness.sink.messages('disparity'))
     sent_at = time.time()
     try:
-        bad = harness.send()
+        harness.send()
         status = harness.sink.diagnostics(
             lambda values: 'engine returned' in values['last_error'], since=sent_at)
     finally:
         engine.crop_result = False
     assert '(47, 64) disparity for a (48, 64) image' in status['last_error']
-    harness.frame()
-    assert harness.sink.stamped('disparity', bad) is None
+    harness.assert_only_barrier_answered('disparity', answers, harness.barrier())
 
 
 def test_resolution_change_mid_stream_is_followed(harness):
@@ -858,20 +511,19 @@ def test_exact_sync_with_stamps_that_never_match_publishes_nothing(harness):
         messages[1].header.stamp = Time(sec=stamp.sec + 1, nanosec=stamp.nanosec)
         return messages
 
-    unpaired = harness.node._inputs.unpaired_messages()
-    processed = harness.node._stats.processed
-    stamps = []
+    unpaired = harness.sink.diagnostics().get('unpaired_messages')
+    processed = harness.node.processed_frames
+    answers = len(harness.sink.messages('disparity'))
     for _ in range(15):
-        stamps.append(harness.send(messages=skewed))
+        harness.send(messages=skewed)
         time.sleep(0.01)
-    time.sleep(0.5)
-    assert all(harness.sink.stamped('disparity', stamp) is None for stamp in stamps)
-    assert harness.node._stats.processed == processed
+    harness.assert_only_barrier_answered('disparity', answers, harness.barrier())
+    answered = harness.sink.stamps_after('disparity', answers)
+    assert harness.node.processed_frames - processed == len(answered)  # the barrier's alone
     if unpaired is not None:  # our synchroniser also reports what it threw away
         # 15 never-matching messages per input against queues of 10: 5 per input pushed out.
         status = harness.sink.diagnostics()
-        assert int(status['unpaired_messages']) >= unpaired + 4 * 5
-    harness.frame()
+        assert int(status['unpaired_messages']) >= int(unpaired) + 4 * 5
 
 
 def test_approximate_sync_pairs_within_slop_only(harness):
@@ -889,14 +541,15 @@ def test_approximate_sync_pairs_within_slop_only(harness):
     harness.wait_connected()
     stamp, disparity = harness.frame(messages=jittered(2_000_000))  # spread 6 ms < 10 ms
     assert disparity.header.stamp == stamp  # the left image's stamp
-    processed = harness.node._stats.processed
-    stamps = []
+    processed = harness.node.processed_frames
+    answers = len(harness.sink.messages('disparity'))
     for _ in range(5):  # inputs 25 ms apart, sets 100 ms apart: no 4 stamps within 10 ms
-        stamps.append(harness.send(messages=jittered(25_000_000)))
+        harness.send(messages=jittered(25_000_000))
         time.sleep(0.1)
-    time.sleep(0.5)
-    assert all(harness.sink.stamped('disparity', stamp) is None for stamp in stamps)
-    assert harness.node._stats.processed == processed
+    # The barrier's sets have 4 equal stamps, 100 ms after the last of those above.
+    harness.assert_only_barrier_answered('disparity', answers, harness.barrier())
+    answered = harness.sink.stamps_after('disparity', answers)
+    assert harness.node.processed_frames - processed == len(answered)  # the barrier's alone
     harness.set_ok(approximate_sync=False)
     harness.wait_connected()
     harness.frame()
@@ -909,7 +562,7 @@ def test_overload_drops_stale_sets_keeps_latency_bounded_and_reports_drops(harne
     engine = harness.factory.current
     engine.delay_s = 0.15
     dropped_before = harness.node.dropped_frames
-    processed_before = harness.node._stats.processed
+    processed_before = harness.node.processed_frames
     stamps = []
     try:
         for _ in range(30):  # 100 Hz against ~6 Hz of inference
@@ -919,10 +572,10 @@ def test_overload_drops_stale_sets_keeps_latency_bounded_and_reports_drops(harne
     finally:
         engine.delay_s = 0.0
     node = harness.node
-    wait_until(lambda: (node._stats.processed - processed_before)
+    wait_until(lambda: (node.processed_frames - processed_before)
                + (node.dropped_frames - dropped_before) == len(stamps),
                timeout=5.0, what='every set to be either processed or dropped')
-    processed = node._stats.processed - processed_before
+    processed = node.processed_frames - processed_before
     dropped = node.dropped_frames - dropped_before
     assert dropped >= len(stamps) // 2
     arrivals = {}

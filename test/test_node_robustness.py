@@ -15,24 +15,17 @@ import numpy as np
 import pytest
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticStatus
+from helpers.engines import StubFactory
+from helpers.node_harness import SYNCHRONIZERS, Harness, synchronizer
+from helpers.rclpy_harness import wait_until
+from helpers.stereo_messages import camera_info, cloud_array, disparity_array, stereo_set
 from rcl_interfaces.msg import Log
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from rclpy_harness import wait_until
 from rosgraph_msgs.msg import Clock
-from test_node import (
-    SYNCHRONIZERS,
-    Harness,
-    StubFactory,
-    camera_info,
-    cloud_array,
-    disparity_array,
-    stereo_set,
-    synchronizer,
-)
 
 from wave_stereo_ros.ros import stereo_node
-from wave_stereo_ros.ros.fuzz_inputs import FuzzInputs
 from wave_stereo_ros.ros.stereo_inputs import INPUTS
+from wave_stereo_ros.tools.fuzz_inputs import FuzzInputs
 
 SEC = 1_000_000_000
 ANSWER_S = 2.0  # "the next valid set is answered within a second or two"
@@ -66,11 +59,17 @@ def diagnostics_after(harness, predicate):
     return harness.sink.diagnostics(predicate, since=time.time())
 
 
+def counts(harness, *keys):
+    """Return the node's counters `keys` as /diagnostics publishes them from now on."""
+    status = diagnostics_after(harness, lambda values: True)
+    return tuple(int(status[key]) for key in keys)
+
+
 @pytest.mark.parametrize('index', range(4))
 @pytest.mark.parametrize('bad_stamp', [Time(sec=-1, nanosec=0), Time(sec=5, nanosec=SEC)],
                          ids=['negative sec', 'nanosec 1e9'])
 def test_a_stamp_ros_time_cannot_hold_is_rejected_on_any_input(harness, index, bad_stamp):
-    rejected, callback_errors = harness.node._stats.rejected, harness.node._guard.total
+    rejected, callback_errors = counts(harness, 'rejected_messages', 'callback_errors')
     messages = stereo_set(harness.source.stamp())
     messages[index].header.stamp = bad_stamp
     publish(harness, enumerate(messages))
@@ -87,22 +86,25 @@ def test_a_stamp_ros_time_cannot_hold_is_rejected_on_any_input(harness, index, b
 @pytest.mark.parametrize('index', range(4))
 @pytest.mark.parametrize('ahead_s', [15, 86_400])
 def test_a_burst_of_lone_future_stamps_does_not_stall_pairing(harness, index, ahead_s):
-    now_ns = time.time_ns()
-    for offset in range(2 * harness.node._settings['queue_size']):
+    queue_size = harness.get('queue_size')
+    burst_at, now_ns = time.time(), time.time_ns()
+    for offset in range(2 * queue_size):
         future = stereo_set(at(now_ns + ahead_s * SEC + offset))
         harness.source.publishers[index].publish(future[index])
     stamp = harness.source.stamp()
     publish(harness, enumerate(stereo_set(stamp)))
     answered_within(harness, stamp)  # the very next set
-    assert 'ahead of this node\'s clock' in harness.node._stats.last_error
+    harness.sink.diagnostics(lambda v: 'ahead of this node\'s clock' in v['last_error'],
+                             since=burst_at)
 
 
 @pytest.mark.parametrize('kind', ['near future', 'past', 'duplicate'])
 def test_other_unpaired_bursts_delay_pairing_by_at_most_the_tolerance(harness, kind):
     now_ns = time.time_ns()
     offsets = {'near future': 500_000_000, 'past': -3600 * SEC, 'duplicate': 0}[kind]
+    queue_size = harness.get('queue_size')
     for index in range(4):
-        for offset in range(harness.node._settings['queue_size'] + 2):
+        for offset in range(queue_size + 2):
             stamp = at(now_ns + offsets + (0 if kind == 'duplicate' else offset))
             harness.source.publishers[index].publish(stereo_set(stamp)[index])
             if index == 3 and offset == 0:
@@ -143,7 +145,8 @@ def test_the_clock_going_back_under_sim_time_empties_the_synchroniser():
         set_clock(early)
         publish(harness, enumerate(stereo_set(at(early))))
         answered_within(harness, at(early))
-        # (/diagnostics is stamped with sim time here, so read the node's counters directly)
+        # (/diagnostics is stamped with sim time here and its timer runs on the sim clock,
+        # which the test holds still, so read the node's counters directly)
         assert harness.node._inputs.resets == 1
         assert harness.node._guard.total == 0
     finally:
@@ -151,8 +154,8 @@ def test_the_clock_going_back_under_sim_time_empties_the_synchroniser():
 
 
 def test_callbacks_that_raise_are_counted_and_the_node_keeps_running(harness, monkeypatch):
-    errors_before = harness.node._guard.total
-    slot = harness.node._slot
+    errors_before, = counts(harness, 'callback_errors')
+    slot = harness.node._slot  # no public way to make the synchroniser's hand-off fail
     original_put = slot.put
     calls = []
 
@@ -190,7 +193,9 @@ def test_a_flood_of_rejected_sets_logs_one_line_per_kind(harness):
     rosout = harness.sink.node.create_subscription(Log, '/rosout', lines.append, RELIABLE)
     try:
         time.sleep(stereo_node.ERROR_LOG_PERIOD_S)  # earlier tests' reports have aged out
-        by_kind = harness.node._stats.problems_by_kind()
+        by_kind = {key[len('skipped.'):]: int(value) for key, value
+                   in diagnostics_after(harness, lambda values: True).items()
+                   if key.startswith('skipped.')}
         started = time.monotonic()
         for width in range(20, 120):  # 100 distinct texts of one kind
             stamp = harness.source.stamp()
@@ -212,9 +217,17 @@ def test_a_flood_of_rejected_sets_logs_one_line_per_kind(harness):
         # Sets may also be dropped by the worker or lost by KEEP_LAST DDS queues in a flood.
         harness.sink.diagnostics(grew('image_size', 60))
         harness.sink.diagnostics(grew('calibration', 30))
-        time.sleep(0.5)
-        ours = [line.msg for line in lines
-                if line.name.endswith('stereo_node') and 'skipping frame' in line.msg]
+        # A barrier: a set with a problem of a third kind, logged at once. The node has one
+        # reliable /rosout writer, so once its line is in, every line logged before it is too.
+        barrier = stereo_set(harness.source.stamp())
+        for msg in barrier[:2]:
+            msg.encoding = 'yuv422'
+        publish(harness, enumerate(barrier))
+        wait_until(lambda: any('unsupported encoding' in line.msg for line in list(lines)),
+                   what='the barrier\'s line on /rosout')
+        ours = [line.msg for line in list(lines)
+                if line.name.endswith('stereo_node') and 'skipping frame' in line.msg
+                and 'unsupported encoding' not in line.msg]
         periods = math.ceil(flood_s / stereo_node.ERROR_LOG_PERIOD_S) + 1
         assert 2 <= len(ours) <= 2 * periods, ours
         assert sum('camera_info says' in line for line in ours) <= periods
@@ -223,20 +236,18 @@ def test_a_flood_of_rejected_sets_logs_one_line_per_kind(harness):
         harness.sink.node.destroy_subscription(rosout)
 
 
-def check_outputs_are_finite_and_consistent(harness, stamp):
+def check_outputs_are_finite_and_consistent(harness, stamp, min_depth, max_depth):
     disparity_msg = answered_within(harness, stamp)
     for value in (disparity_msg.f, disparity_msg.t, disparity_msg.min_disparity,
                   disparity_msg.max_disparity):
         assert math.isfinite(value), disparity_msg
     cloud_msg = harness.sink.wait_stamped('points2', stamp, timeout=ANSWER_S)
     disparity = disparity_array(disparity_msg)
-    settings = harness.node._settings
     with np.errstate(divide='ignore', invalid='ignore'):
         depth = disparity_msg.f * disparity_msg.t / disparity
         expected = ((disparity >= disparity_msg.min_disparity)
                     & (disparity <= disparity_msg.max_disparity) & (disparity > 0)
-                    & (depth >= settings['point_cloud.min_depth'])
-                    & (depth <= settings['point_cloud.max_depth']))
+                    & (depth >= min_depth) & (depth <= max_depth))
     cloud = cloud_array(cloud_msg)
     finite = np.isfinite(cloud['x']) & np.isfinite(cloud['y']) & np.isfinite(cloud['z'])
     np.testing.assert_array_equal(finite, expected)
@@ -245,21 +256,23 @@ def check_outputs_are_finite_and_consistent(harness, stamp):
 
 def test_fuzz_stream_of_malformed_messages_never_breaks_the_node(harness):
     fuzz = FuzzInputs(seed=2026, height=48, width=64)
-    rejected, callback_errors = harness.node._stats.rejected, harness.node._guard.total
-    malformed_messages, valid_sets, malformed_stamps = 0, 0, []
+    depth_limits = harness.get('point_cloud.min_depth'), harness.get('point_cloud.max_depth')
+    rejected, callback_errors = counts(harness, 'rejected_messages', 'callback_errors')
+    answers = len(harness.sink.messages('disparity'))
+    malformed_messages, valid_stamps = 0, []
     while malformed_messages < 2000:
         item = fuzz.item()
         publish(harness, item.messages)
         if item.answered:
-            check_outputs_are_finite_and_consistent(harness, item.stamp)
-            valid_sets += 1
+            check_outputs_are_finite_and_consistent(harness, item.stamp, *depth_limits)
+            valid_stamps.append(item.stamp)
         else:
             malformed_messages += len(item.messages)
-            malformed_stamps.append(item.stamp)
-    assert valid_sets >= 120
-    time.sleep(0.3)
-    answered_malformed = [s for s in malformed_stamps if harness.sink.stamped('disparity', s)]
-    assert answered_malformed == []
+    assert len(valid_stamps) >= 120
+    barrier = harness.barrier()
+    # Each valid set answered once, in order, then the barrier's: no malformed one answered.
+    assert harness.sink.stamps_after('disparity', answers)[:len(valid_stamps)] == valid_stamps
+    harness.assert_only_barrier_answered('disparity', answers + len(valid_stamps), barrier)
     status = harness.sink.diagnostics()
     assert int(status['callback_errors']) == callback_errors, status['last_callback_error']
     assert int(status['rejected_messages']) > rejected
@@ -307,9 +320,9 @@ def engine_status(harness, predicate, since):
 def fail_frames(harness, count):
     """Send `count` sets, one at a time, each of which the engine fails."""
     for _ in range(count):
-        failed = harness.node._stats.problems_by_kind().get('inference', 0)
+        failed = harness.node.skipped_frames  # failed inferences are all it skips here
         harness.send()
-        wait_until(lambda: harness.node._stats.problems_by_kind().get('inference', 0) > failed,
+        wait_until(lambda: harness.node.skipped_frames > failed,
                    what='the failed frame to be counted')
 
 
@@ -350,8 +363,9 @@ def test_an_engine_that_keeps_failing_is_rebuilt_and_the_node_recovers(monkeypat
         status = engine_status(harness, lambda s: s.level == DiagnosticStatus.ERROR, since)
         assert status.values['consecutive_engine_failures'] == str(k + 1)
         factory.gate.set()
-        wait_until(lambda: harness.node._engine is not broken, what='the rebuilt engine')
-        assert harness.node.engine_state == 'ready' and len(factory.engines) == 2
+        # 'ready' comes once the new engine serves.
+        wait_until(lambda: harness.node.engine_state == 'ready', what='the rebuilt engine')
+        assert len(factory.engines) == 2 and factory.current is not broken
 
         since = time.time()
         harness.frame()  # the rebuilt engine answers
@@ -366,18 +380,21 @@ def test_an_engine_that_keeps_failing_is_rebuilt_and_the_node_recovers(monkeypat
         factory.refusal = RuntimeError('injected: no device')
         since = time.time()
         fail_frames(harness, k)
-        wait_until(lambda: not harness.node._building(), what='the rebuild to fail')
-        assert len(factory.threads) == 3 and harness.node._engine is rebuilt
+        # The message names engine_state only once no build is under way.
         status = engine_status(harness, lambda s: 'build failed' in s.message, since)
+        assert len(factory.threads) == 3 and factory.current is rebuilt  # no engine to swap in
         assert status.level == DiagnosticStatus.ERROR
         assert 'injected: no device' in status.values['engine_state']
         factory.refusal = None
         fail_frames(harness, k - 1)
         assert len(factory.threads) == 3
         fail_frames(harness, 1)
-        wait_until(lambda: harness.node._engine is not rebuilt, what='the third engine')
-        assert harness.node._engine_rebuilds == 3 and len(factory.engines) == 3
+        wait_until(lambda: harness.node.engine_state == 'ready', what='the third engine')
+        assert len(factory.engines) == 3 and factory.current is not rebuilt
+        since = time.time()
         harness.frame()
+        status = engine_status(harness, lambda s: s.values['engine_state'] == 'ready', since)
+        assert status.values['engine_rebuilds'] == '3'
     finally:
         harness.sink.node.destroy_subscription(rosout)
         harness.close()

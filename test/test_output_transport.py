@@ -12,9 +12,9 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import pytest
+from helpers.rclpy_harness import SpinningContext, wait_until
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from rclpy_harness import SpinningContext, wait_until
 from sensor_msgs.msg import PointCloud2
 
 from wave_stereo_ros.inference.result import StereoResult

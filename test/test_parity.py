@@ -1,7 +1,7 @@
-"""Parity with the authors' released implementation (shared/reference/parity.md).
+"""Parity with the authors' released implementation (docs/testing.md, "Parity with ...").
 
 The fixture holds the release's outputs for Motorcycle at 160×320 under the seeded
-weights of parity.md; our network, filled by the same recipe, must reproduce every array
+weights of that recipe; our network, filled by the same recipe, must reproduce every array
 to 99.9 % of values within 1e-3 and a mean absolute difference below 1e-4.
 """
 
@@ -86,7 +86,7 @@ def test_pgcp_is_not_a_no_op_with_these_weights(model, fixture, eight_iterations
         finally:
             model.update_block.tf_gate.fill_(-0.1)
     moved = (pred.disparity - eight_iterations.disparity).abs().mean().item()
-    assert 5.0 < moved < 8.0  # parity.md: 6.5 px on average
+    assert 5.0 < moved < 8.0  # the recipe's fixture: 6.5 px on average
 
 
 def test_engine_reproduces_release_through_a_checkpoint_file(model, fixture, tmp_path):

@@ -17,17 +17,25 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from helpers.bags import (
+    PERIOD_NS,
+    START_NS,
+    read_bag,
+    sample,
+    write_input_bag,
+    write_shifted_pair_bag,
+)
+from helpers.datasets import CX_LEFT, CX_RIGHT, HEIGHT, WIDTH, texture
+from helpers.engines import ErrorPatternEngine
 from mcap.writer import CompressionType, Writer
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 from std_msgs.msg import String
 from stereo_msgs.msg import DisparityImage
-from test_datasets import CX_LEFT, CX_RIGHT, HEIGHT, WIDTH, texture
-from test_evaluate import ErrorPatternEngine, write_shifted_pair_bag
 
 from wave_stereo_ros.msg import StereoInferenceInfo
 from wave_stereo_ros.offline import evaluate, replay_bag
-from wave_stereo_ros.offline.dataset_to_bag import camera_info, write_sample
+from wave_stereo_ros.offline.dataset_to_bag import camera_info
 from wave_stereo_ros.offline.datasets._common import finish_sample
 from wave_stereo_ros.offline.replay_bag import ReplayOptions, replay
 from wave_stereo_ros.pipeline.bagio import (
@@ -41,11 +49,9 @@ from wave_stereo_ros.pipeline.bagio import (
 from wave_stereo_ros.pipeline.image_codec import image_message
 from wave_stereo_ros.pipeline.outputs import header
 from wave_stereo_ros.pipeline.typestore import IMAGE, deserialize
-from wave_stereo_ros.ros.fuzz_inputs import FuzzInputs
+from wave_stereo_ros.tools.fuzz_inputs import FuzzInputs
 
 REPO = Path(__file__).resolve().parents[1]
-START_NS = 1_700_000_000 * 10**9
-PERIOD_NS = 100_000_000
 OUTPUTS = {"/stereo/disparity": DisparityImage, "/stereo/depth": Image,
            "/stereo/depth/camera_info": CameraInfo, "/stereo/points2": PointCloud2,
            "/stereo/confidence": Image,
@@ -53,32 +59,6 @@ OUTPUTS = {"/stereo/disparity": DisparityImage, "/stereo/depth": Image,
 INPUTS = {"/stereo/left/image_rect": Image, "/stereo/right/image_rect": Image,
           "/stereo/left/camera_info": CameraInfo, "/stereo/right/camera_info": CameraInfo,
           "/stereo/gt/scene": String}
-
-
-def sample(index):
-    return finish_sample(f"frame{index}", texture(2 * index), texture(2 * index + 1), None, None,
-                         500.0, 0.12, CX_LEFT, CX_RIGHT, 12.5)
-
-
-def write_input_bag(path, frames, storage="mcap", storage_extra=None, compressed=None):
-    """Write ``frames`` pairs at 10 Hz as dataset_to_bag does; ``storage_extra(bag)`` adds more."""
-    with BagWriter(path, storage) as bag:
-        for index in range(frames):
-            write_sample(bag, sample(index), START_NS + index * PERIOD_NS, compressed)
-        if storage_extra:
-            storage_extra(bag)
-    return path
-
-
-def read_bag(path):
-    """Every message of a bag as {topic: [(log time, raw), ...]}, plus its connections."""
-    reader = open_reader(path)
-    messages = {}
-    for connection, log_time, raw in read_messages(reader, reader.connections):
-        messages.setdefault(connection.topic, []).append((log_time, bytes(raw)))
-    connections = {c.topic: c for c in reader.connections}
-    reader.close()
-    return messages, connections
 
 
 @pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
@@ -318,8 +298,8 @@ def test_a_bag_of_hostile_messages_is_replayed_to_the_end_with_every_valid_pair(
 
 CHILD = """
 import sys, time
-from test_evaluate import ErrorPatternEngine, write_shifted_pair_bag
-from wave_stereo_ros.offline import evaluate, replay_bag
+from helpers.engines import ErrorPatternEngine
+from wave_stereo_ros.offline import replay_bag
 
 class Slow(ErrorPatternEngine):
     def infer(self, left, right, color_order="rgb"):

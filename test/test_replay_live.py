@@ -7,18 +7,18 @@ both paths. play_bag runs as its own process, found where ``ros2 run`` looks.
 """
 
 import threading
-import time
 
 import pytest
+from builtin_interfaces.msg import Time
+from helpers.bags import START_NS, read_bag, write_input_bag
+from helpers.engines import ErrorPatternEngine
+from helpers.rclpy_harness import SpinningContext, wait_until
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
-from rclpy_harness import SpinningContext, wait_until
-from sensor_msgs.msg import CameraInfo, Image
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 from stereo_msgs.msg import DisparityImage
-from test_evaluate import ErrorPatternEngine
-from test_replay import read_bag, write_input_bag
 
 from wave_stereo_ros.offline.replay_bag import ReplayOptions, replay
 from wave_stereo_ros.pipeline.bagio import TRUNCATED_INPUT_STATUS
@@ -68,10 +68,31 @@ def test_bag_played_to_the_node_comes_back_as_replay_writes_it(tmp_path, context
     assert f"answered {FRAMES} of {FRAMES} left images" in player.output()
     wait_until(lambda: len(received) >= FRAMES, TIMEOUT,
                f"{FRAMES} disparity images at the sink")
-    time.sleep(0.5)
+    barrier = send_barrier(sink, input_bag, compressed)
+    wait_until(lambda: len(received) > FRAMES, TIMEOUT, "the barrier's answer")
     with lock:
         live = list(received)
-    assert live == offline
+    # The node answers in order over one reliable writer: nothing but the barrier came after.
+    assert live[:FRAMES] == offline and len(live) == FRAMES + 1
+    assert deserialize_message(live[-1], DisparityImage).header.stamp == barrier
+
+
+def send_barrier(node, input_bag, compressed):
+    """Publish the bag's first pair again under a stamp of its own; return that stamp."""
+    stamp = Time(sec=START_NS // 10**9 + 60)
+    recorded, _ = read_bag(input_bag)
+    publishers = []
+    for topic, cls in INPUT_TYPES.items():
+        if compressed and cls is Image:
+            topic, cls = f"{topic}/compressed", CompressedImage
+        message = deserialize_message(recorded[topic][0][1], cls)
+        message.header.stamp = stamp
+        publishers.append((node.create_publisher(cls, topic, RELIABLE), message))
+    wait_until(lambda: all(publisher.get_subscription_count() for publisher, _ in publishers),
+               TIMEOUT, "the node to match the barrier's publishers")
+    for publisher, message in publishers:
+        publisher.publish(message)
+    return stamp
 
 
 def test_play_bag_reports_a_missing_subscriber_and_a_missing_bag(tmp_path, spawn,

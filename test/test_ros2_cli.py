@@ -10,11 +10,11 @@ import subprocess
 import time
 
 import pytest
+from helpers.rclpy_harness import SpinningContext, wait_until
+from helpers.stereo_messages import stereo_set, synthetic_pair
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from rclpy_harness import SpinningContext, wait_until
 from stereo_msgs.msg import DisparityImage
-from test_node import stereo_set, synthetic_pair
 
 from wave_stereo_ros.ros.stereo_inputs import INPUTS
 

@@ -203,7 +203,7 @@ def test_command_line_rejects_bad_values(tmp_path, capsys):
 
 
 def test_step_benchmark_times_both_precisions(capsys):
-    from wave_stereo_ros.training.step_benchmark import main
+    from wave_stereo_ros.tools.step_benchmark import main
     assert main(["--crop", "32", "64", "--batch-size", "1", "--train-iters", "1",
                  "--steps", "1", "--warmup", "0", "--threads", "1"]) == 0
     out = capsys.readouterr().out
@@ -216,7 +216,7 @@ def test_step_benchmark_times_both_precisions(capsys):
 
 def test_select_checkpoint_prefers_the_trained_weights(tmp_path, capsys):
     from wave_stereo_ros.inference import DEFAULT_WEIGHTS
-    from wave_stereo_ros.training import select_checkpoint
+    from wave_stereo_ros.tools import select_checkpoint
     torch.manual_seed(0)
     untrained = tmp_path / "untrained.pth"
     save_checkpoint(untrained, WaveStereo(WaveStereoConfig()))

@@ -10,9 +10,9 @@ from wave_stereo_ros.model import WaveStereo, WaveStereoConfig, read_checkpoint,
 from wave_stereo_ros.offline.pfm import write_pfm
 from wave_stereo_ros.offline.sample import load_motorcycle
 from wave_stereo_ros.offline.sgbm_comparison import score_with_holes_as_zero, sgbm_disparity
+from wave_stereo_ros.tools.export_default import export_weights, model_card
 from wave_stereo_ros.training.augment import AugmentConfig
 from wave_stereo_ros.training.data import TrainingMixture, build_source, parse_source_spec
-from wave_stereo_ros.training.export_default import export_weights, model_card
 
 
 def write_middlebury_scene(folder, left, right, disparity):

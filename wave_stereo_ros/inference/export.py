@@ -1,21 +1,20 @@
-"""ONNX export of WAVE-Stereo at one size and setting (``ros2 run wave_stereo_ros export``).
+"""ONNX export of WAVE-Stereo at one size and setting (the command is tools/export.py).
 
 An export fixes what a runtime needs fixed: the network size (static shapes, H and W
 multiples of 32), the iterations (the loop is unrolled), the PGCP period and the upsampling
 mode. Beside ``MODEL.onnx`` it writes ``MODEL.json``: the weights' sha256, every setting,
-the opset, the torch/onnx versions, the input/output layout and, from the command line, the
-agreement with torch on a fixed input, and the model file's size and sha256. The engine's
-onnxruntime/openvino backends export on demand into a cache keyed by those settings and the
-weights (:func:`cached_export`), which trusts a cached file only while it matches that hash.
+the opset, the torch/onnx versions, the input/output layout, the model file's size and
+sha256 and, from the command, the agreement with torch (:func:`compare_with_torch`).
+The engine's onnxruntime/openvino backends export on demand into a cache keyed by those
+settings and the weights (:func:`cached_export`), which trusts a cached file only while
+it matches that hash.
 """
 
-import argparse
 import fcntl
 import hashlib
 import json
 import logging
 import os
-import sys
 import warnings
 from dataclasses import asdict, dataclass
 from datetime import datetime
@@ -26,7 +25,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from ..model.config import UPSAMPLE_MODES, validate_iterations, validate_runtime
+from ..model.config import validate_iterations, validate_runtime
 from ..model.export_ops import fp32_anchors
 from ..settings import DEFAULTS
 from .confidence import confidence_mass
@@ -308,77 +307,3 @@ def compare_with_torch(model: nn.Module, onnx_path, settings: ExportSettings, le
         report[name] = {"max_abs": float(diff.max()), "mean_abs": float(diff.mean()),
                         "within_0.01": float((diff <= 0.01).mean())}
     return report
-
-
-def fixed_pair(height: int, width: int):
-    """Return the bundled Motorcycle pair resized (area) to the export size: the check input."""
-    import cv2
-
-    from ..offline.sample import load_motorcycle
-
-    sample = load_motorcycle()
-    return tuple(cv2.resize(image, (width, height), interpolation=cv2.INTER_AREA)
-                 for image in (sample.left_rgb, sample.right_rgb))
-
-
-def parse_size(text: str) -> Tuple[int, int]:
-    """``HxW`` → (H, W)."""
-    try:
-        height, width = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"size must be HxW, e.g. 384x640, got {text!r}")
-    return height, width
-
-
-def parse_args(argv=None):
-    """Read the command-line options."""
-    parser = argparse.ArgumentParser(prog="export", description=__doc__.splitlines()[0])
-    parser.add_argument("output", help="ONNX file to write (MODEL.json is written beside it)")
-    parser.add_argument("--weights", default="",
-                        help="checkpoint (.pth); empty = the bundled default weights")
-    parser.add_argument("--size", type=parse_size, default=(384, 640),
-                        help="network input HxW, multiples of 32 (default 384x640)")
-    parser.add_argument("--iterations", type=int, default=DEFAULTS["iterations"])
-    parser.add_argument("--pgcp-every", type=int, default=DEFAULTS["pgcp_every"])
-    parser.add_argument("--upsample-mode", choices=UPSAMPLE_MODES,
-                        default=DEFAULTS["upsample_mode"])
-    parser.add_argument("--opset", type=int, default=OPSET)
-    parser.add_argument("--float-inputs", action="store_true",
-                        help="take normalised float 1x3xHxW inputs instead of uint8 RGB")
-    parser.add_argument("--no-check", action="store_true",
-                        help="skip the agreement check with torch on Motorcycle")
-    return parser.parse_args(argv)
-
-
-def main(argv=None) -> int:
-    """Export one model, check it, report its agreement with torch."""
-    from .engine import load_network
-    from .errors import WeightsError
-
-    args = parse_args(argv)
-    try:
-        settings = ExportSettings(*args.size, args.iterations, args.pgcp_every,
-                                  args.upsample_mode, not args.float_inputs, args.opset)
-        model, weights_path = load_network(args.weights, allow_random_weights=False)
-    except (ValueError, WeightsError) as error:
-        print(f"export: {error}", file=sys.stderr)
-        return 2
-    info = export_onnx(model, args.output, settings, file_sha256(weights_path),
-                       weights=str(weights_path), weights_sha256_of="file")
-    print(f"wrote {args.output} and {metadata_path(args.output)} (opset {settings.opset}, "
-          f"{settings.height}x{settings.width}, {settings.iterations} iterations); "
-          f"onnx.checker passed")
-    if not args.no_check:
-        agreement = compare_with_torch(model, args.output, settings,
-                                       *fixed_pair(settings.height, settings.width))
-        info["agreement_with_torch"] = agreement
-        metadata_path(args.output).write_text(json.dumps(info, indent=2) + "\n")
-        for name, stats in agreement.items():
-            print(f"  {name}: max |Δ| {stats['max_abs']:.2e}, mean |Δ| {stats['mean_abs']:.2e}, "
-                  f"{100 * stats['within_0.01']:.3f}% within 0.01 (ONNX Runtime CPU vs torch, "
-                  f"Motorcycle)")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

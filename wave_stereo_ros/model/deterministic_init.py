@@ -1,8 +1,10 @@
 """Seeded weights that any implementation with the released state_dict can regenerate.
 
-This is the recipe of ``shared/reference/parity.md``: the authors' code filled with these
-weights produced the parity fixture, so equal outputs prove an equal network without
-needing the released checkpoint. Benchmarks use it too, for realistic activations.
+This is the recipe of the parity fixture (docs/testing.md, "Parity with the authors'
+implementation"): the authors' code filled with these weights produced
+test/data/parity_motorcycle_160x320.npz, so equal outputs prove an equal network without
+needing the released checkpoint. StereoEngine uses it too where ``allow_random_weights`` lets
+it run without a weights file, so that such runs see realistic activations.
 """
 
 import math

@@ -4,7 +4,7 @@ Both have every component of the paper (MobileNetV2+FPN backbone, aggregated cor
 volume, GWCE and ConvGRU, PGCP, context upsampling) under the same state_dict names. The
 compact one keeps the full network's backbone unchanged and its cost aggregation with fewer
 blocks, so it can start from the full weights, and narrows what runs at 1/4 resolution and
-above, where a CPU spends its time (measured in docs/training.md). A checkpoint stores its
+above, where a CPU spends its time (measured in docs/performance.md). A checkpoint stores its
 config, so either loads without flags.
 """
 

@@ -1,8 +1,8 @@
 """Validity masks and fills for whole frames, with OpenCV's single-pass kernels.
 
 NumPy needs two comparisons and an ``&`` for a range test, and ``copyto(where=)`` for a
-masked fill, which at 1280×720 took 0.54 and 1.43 ms against OpenCV's 0.45 and 0.56 ms
-(Xeon, one thread); a frame's outputs do two of each.
+masked fill; OpenCV does each in one pass, which is faster at frame sizes (timings in
+docs/performance.md).
 """
 
 import functools

@@ -86,13 +86,15 @@ _COLOUR_TABLE = _turbo_rgb_with_black_top()
 class FramePlanes:
     """The pixels of one frame's disparity, depth, colour and cloud, built band by band.
 
-    :meth:`build` reads each band of rows (pipeline/row_bands.py) of the raw disparity once
-    and writes the band's d', depth and colour while it is in the core's cache: the depth
-    from the band's d' and its range test, the colour from its d'. Built output by output,
-    each read the disparity again and repeated the subtraction and the range test. It also
-    copies the band of the engine's confidence, given one, so that it too is framed in
-    place. Given a pool, it builds the bands on two threads (NumPy and OpenCV release the
-    interpreter lock). :meth:`build_cloud` then makes the cloud from the depth.
+    :meth:`build` works through the frame in bands of rows (pipeline/row_bands.py). For each
+    band it subtracts the cx offset from the raw disparity once, giving d', makes one range
+    test of d' (the validity mask) and fills the invalid pixels; then, while the band is in
+    the core's cache, it computes the band's depth from that d' and mask and its colour from
+    d'. So every output shares one read of the disparity, one subtraction and one range
+    test (why: docs/performance.md). It also copies the band of the engine's confidence,
+    given one, so that it too is framed in place. Given a pool, it builds the bands on two
+    threads (NumPy and OpenCV release the interpreter lock). :meth:`build_cloud` then makes
+    the cloud from the depth.
 
     The planes share one validity. A pixel is valid where its raw disparity lies in the
     search range; its depth and cloud point also need d' > 0 and a depth within
@@ -266,7 +268,7 @@ DEPTH_ENCODINGS = ('32FC1', '16UC1')
 
 
 def depth_image(msg_header, depth: np.ndarray, encoding: str):
-    """Build a REP 118 depth image (left camera, input size) from :func:`frame_depth`.
+    """Build a REP 118 depth image (left camera, input size) from a FramePlanes' ``depth``.
 
     Invalid pixels (NaN) stay NaN in 32FC1 (metres, if the baseline is) and are 0 in 16UC1
     (millimetres, where depths beyond 65.535 m are invalid too).

@@ -2,18 +2,19 @@
 
 - **Freed buffers stay in the heap.** A 1280×720 frame allocates about 29 MB of outputs and
   as much again in temporaries. glibc gives blocks above its mmap threshold back to the
-  kernel when they are freed, so the next frame faults every page in again: on the 14.7 MB
-  point cloud that made each copy about four times slower (8 ms instead of 1.8 ms, Xeon, 2
-  cores). Raising the mmap and trim thresholds keeps that memory for reuse; the resident set
-  then stays at its peak.
+  kernel when they are freed, so the next frame faults every page in again, which made each
+  copy of the 14.7 MB point cloud about four times slower (docs/performance.md). Raising the
+  mmap and trim thresholds keeps that memory for reuse; the resident set then stays at its
+  peak.
 - **OpenCV runs each call on the calling thread.** The node's output thread works beside the
   inference thread and the DDS threads; OpenCV's own worker pool then waits for cores the
-  others hold (the disparity colour map took 8.6 ms with it, 2.9 ms without, in the node).
+  others hold, and the disparity colour map took about three times as long with it
+  (docs/performance.md).
 - **The collector leaves the start-up objects alone.** With torch and a model loaded, a
   process holds about 400,000 objects that live as long as it does, and each full
-  collection walks them all: 232 ms, holding the interpreter lock (Xeon, 2 cores). The
-  messages of a 30 Hz stream set one off every few seconds (six in a 25 s benchmark run),
-  and every thread of the node stood still for it.
+  collection walks them all while holding the interpreter lock, for about a quarter of a second
+  (docs/performance.md). The messages of a 30 Hz stream set one off every few seconds, and
+  every thread of the node stood still for it.
 """
 
 import ctypes

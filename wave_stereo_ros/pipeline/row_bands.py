@@ -1,12 +1,7 @@
 """Whole-frame image work done in bands of rows small enough to stay in a core's cache.
 
-A 1280×720 float32 plane is 3.7 MB. An output built in several passes (a subtraction, a
-range test and a fill; or, for the cloud, two multiplications, a colour conversion and an
-interleave) writes each intermediate plane out to memory and reads it back, while the node's
-other threads, Fast DDS's copies and the subscribers share the same memory bus. One band of
-rows at a time, the intermediates stay in the core's L2 cache: the coloured 720p point cloud
-took 1.9 ms that way against 2.5 ms and 5.1 ms whole-frame, in two measurements on a busy day
-(Xeon, one thread).
+Built one band at a time, a multi-pass output's intermediate planes stay in L2 instead of
+going out to the memory bus that Fast DDS's copies share (see docs/performance.md).
 """
 
 BAND_BYTES = 256 * 1024

@@ -75,7 +75,7 @@ def emit_frame_outputs(emit: Callable[[str, object], None], msg_header, result, 
     the rest; then it builds and emits the cloud while this thread emits the disparity,
     depth, colour and confidence images. NumPy, OpenCV and the node's publishing release
     the interpreter lock, so the halves run on two cores. The cloud, the largest message
-    (720p: 14.7 MB, 2–3.5 ms to build), has its thread to itself.
+    (14.7 MB at 720p; its build time is in docs/performance.md), has its thread to itself.
     """
     planes = outputs.FramePlanes(
         thresholded_disparity(result, settings.confidence_threshold),

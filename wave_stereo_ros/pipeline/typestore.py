@@ -38,8 +38,8 @@ def typestore():
 def prepare_codecs(typenames) -> None:
     """Generate the CDR (de)serialisers of these message types now instead of on first use.
 
-    rosbags generates a type's code when it is first (de)serialised: 6–11 ms each for the
-    DisparityImage and PointCloud2, which a node's first frame would wait for.
+    rosbags generates a type's code when it is first (de)serialised, which a node's first
+    frame would wait for (milliseconds per type: docs/performance.md).
     """
     store = typestore()
     for typename in typenames:

@@ -5,9 +5,8 @@
   copies each message twice more (into RTPS fragments, then into every subscriber's shared
   memory) on the thread that calls it. In asynchronous mode it copies the message once into
   the writer's history and Fast DDS's own thread does the rest, so the node's output threads
-  go on to the next message: the outputs of a 720p frame were all handed over 17–19 ms after
-  its decode began instead of 24–26 ms (benchmark_node, Xeon, 2 cores), and the disparity
-  reached its subscriber as soon.
+  go on to the next message: a 720p frame's outputs are all handed over sooner, and the
+  disparity reaches its subscriber no later (docs/performance.md).
 
 Fast DDS reads both when the process creates its first participant, so these must run before
 rclpy.init.

@@ -3,9 +3,8 @@
 rclpy's SingleThreadedExecutor gathers its wait set and picks each ready callback in Python,
 for every callback. The node takes four input messages per stereo set, at camera rate, beside
 two output threads that want the interpreter lock; the events executor (rclpy.experimental,
-in Jazzy since rclpy 7.1.4) dispatches from C++ instead. In two runs of benchmark_node (Xeon,
-2 cores, 720p at 40 Hz) it cut the node's CPU per answered set from 36–42 to 32–34 ms, and the
-benchmark's own consumers' from 25–28 to 21–22 ms.
+in Jazzy since rclpy 7.1.4) dispatches from C++ instead, which cut the CPU the node and its
+consumers spend per stereo set (docs/performance.md).
 
 Its ``spin()`` busy-waits (one core at 100 % while idle, rclpy 7.1.6), so processes spin with
 :func:`spin_until_shutdown`, which waits in ``spin_once`` with a timeout. Where rclpy has no

@@ -2,8 +2,8 @@
 
 rclpy's ``publish(bytes)`` copies the bytes into a std::string and holds the interpreter lock
 while the middleware copies and delivers them. For the node's 29 MB of outputs per 720p
-frame that is about 10 ms in which no other Python thread of the node (the inference
-thread's hand-over, the subscription callbacks) can run.
+frame, no other Python thread of the node (the inference thread's hand-over, the
+subscription callbacks) can run meanwhile (how long: docs/performance.md).
 ``rcl_publish_serialized_message`` is rcl's public C API for the same call. Reached through
 ctypes, which releases the lock for the call, it reads the bytes where they are.
 

@@ -9,7 +9,7 @@ has gone back behind what it holds, or when it raised (message_filters would kee
 
 Images are taken raw and decoded by rosbags into views of the received bytes: rclpy's
 conversion copies the pixels twice while holding the interpreter lock, which the output
-threads then wait for (1.6 ms per 1280×720 rgb8 image).
+threads then wait for (docs/performance.md has the time per image).
 """
 
 from functools import partial

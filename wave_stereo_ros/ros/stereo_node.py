@@ -1,21 +1,33 @@
 """stereo_node: synchronised rectified stereo in, disparity, depth and PointCloud2 out.
 
-Threading: subscription callbacks only put the newest complete set into a one-item slot.
-An inference thread decodes it and runs the engine; an output thread builds and publishes
-the messages of the previous frame meanwhile (the depth plane and the cloud on a helper
-thread beside it), through a one-frame hand-over that makes the inference wait rather than
-pile results up. A set still waiting in the slot when a newer one arrives is dropped and
-counted, so latency stays bounded at any input rate. Messages are built by
-wave_stereo_ros.pipeline (shared with the offline tools) and published as CDR through rcl
-(serialized_publish), without rclpy's copy and with the interpreter lock released.
+Threads:
+
+- the executor (rclpy's events executor where it has one, ros/executor.py), spun by the
+  main thread, runs every callback: the subscriptions, the synchroniser's hand-off, the
+  diagnostics timer and the parameter callbacks. The hand-off only puts the newest complete
+  set into a one-item slot; a set still waiting there when a newer one arrives is dropped
+  and counted, so latency stays bounded at any input rate;
+- the inference thread (``stereo_inference``) takes the set from the slot, decodes it and
+  runs the engine, then hands the result over through a one-frame queue, so it waits for
+  the output thread rather than pile results up;
+- the output thread (``stereo_outputs``) builds and publishes frame N's messages while
+  frame N+1 is inferred. A helper (``stereo_geometry``, a one-thread pool) builds every
+  other row band of the disparity, depth, colour and confidence planes beside it, then
+  builds and publishes the point cloud while the output thread publishes the images;
+- an engine builder (``stereo_engine_builder``), started by a parameter change or by the
+  inference thread after repeated failures, builds a new engine while the old one serves.
+
+Messages are built by wave_stereo_ros.pipeline (shared with the offline tools) and published
+as CDR through rcl (serialized_publish), without rclpy's copy and with the interpreter lock
+released.
 
 Parameters never wait for a frame: run-time engine settings are handed to
 ``engine.configure``, which takes effect from the next frame; changing what the engine is
-built from (weights, device, precision, backend) builds the new engine on a thread of its
-own while the old one keeps serving, and a failed build is logged, reported on /diagnostics
-and undone (the parameters return to the serving engine's values). An engine that fails
-``engine_failures_before_rebuild`` frames in a row puts /diagnostics at ERROR and is rebuilt
-in the same way, with the same parameters, until frames succeed again.
+built from (weights, device, precision, backend, backend_device) builds the new engine on
+the builder thread while the old one keeps serving, and a failed build is logged, reported
+on /diagnostics and undone (the parameters return to the serving engine's values). An
+engine that fails ``engine_failures_before_rebuild`` frames in a row puts /diagnostics at
+ERROR and is rebuilt in the same way, with the same parameters, until frames succeed again.
 
 Robustness: every callback the node owns (subscriptions, the synchroniser hand-off, the
 diagnostics timer, the parameter callback) runs through a CallbackGuard, so no message or
@@ -199,6 +211,16 @@ class StereoNode(Node):
     def dropped_frames(self) -> int:
         """Complete sets replaced by a newer one before the worker could take them."""
         return self._slot.dropped
+
+    @property
+    def processed_frames(self) -> int:
+        """Complete sets whose outputs were all published (processed_frames on /diagnostics)."""
+        return self._stats.processed
+
+    @property
+    def skipped_frames(self) -> int:
+        """Complete sets that gave no outputs: bad input, a failed inference (skipped_frames)."""
+        return self._stats.skipped
 
     def destroy_node(self):
         """Stop the workers before the publishers they use disappear."""
@@ -509,7 +531,7 @@ def spin_stereo_node(engine_factory: Callable[..., Any] = build_engine, args=Non
                      **node_options) -> None:
     """Run a StereoNode until shutdown; a start-up failure ends with one clear message.
 
-    The node's own entry point and benchmark_node's node under test both run through here,
+    The node's own entry point and node_benchmark's node under test both run through here,
     so what is measured is what runs.
     """
     tune_for_frame_pipeline()

@@ -1,6 +1,6 @@
 """Measure stereo_node's per-frame overhead outside the engine, next to the engine's own time.
 
-python -m wave_stereo_ros.ros.benchmark_node --width 1280 --height 720 --device cpu
+python -m wave_stereo_ros.tools.node_benchmark --width 1280 --height 720 --device cpu
 
 The node under test runs in a process of its own, started as stereo_node starts
 (spin_stereo_node: the same process tuning and Fast DDS profile), with the real StereoEngine
@@ -55,14 +55,14 @@ from wave_stereo_ros.pipeline.sync import stamp_nanoseconds
 from wave_stereo_ros.pipeline.typestore import DISPARITY_IMAGE, deserialize
 from wave_stereo_ros.settings import ENGINE, add_arguments, chosen
 
-from .dds_profile import use_large_data_profile
-from .executor import BackgroundSpinner
-from .serialized_publish import serialized_publisher
-from .stereo_node import DIAGNOSTICS_PERIOD_S, build_engine, spin_stereo_node
+from ..ros.dds_profile import use_large_data_profile
+from ..ros.executor import BackgroundSpinner
+from ..ros.serialized_publish import serialized_publisher
+from ..ros.stereo_node import DIAGNOSTICS_PERIOD_S, build_engine, spin_stereo_node
 
 RELIABLE = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE)
 NAMESPACE = '/benchmark'
-MODULE = 'wave_stereo_ros.ros.benchmark_node'
+MODULE = 'wave_stereo_ros.tools.node_benchmark'
 NODE_START_TIMEOUT_S = 300.0
 """Loading torch and the weights, on a slow machine, can take a minute."""
 FRAME_TIMEOUT_S = 600.0

@@ -1,4 +1,4 @@
-"""Backends side by side: ``benchmark`` (``ros2 run wave_stereo_ros benchmark``).
+"""Backends side by side: ``ros2 run wave_stereo_ros backend_benchmark``.
 
 Prints one table: rows are backend × precision × iterations, columns the network sizes,
 each with the median and minimum frame time (``StereoResult.timings_ms['total']``) and the
@@ -9,6 +9,7 @@ them alike. The first frame of each process (export, compilation, warm-up) is no
 The input is the bundled Motorcycle pair resized to each size; without ``--weights`` the
 bundled default weights are used. A precision this CPU's runtime does not report (OpenVINO
 bf16 without AMX or avx512_bf16) is listed as not available here, and the rest still run.
+``benchmark``, its old name, still runs it as a deprecated alias for one release.
 """
 
 import argparse
@@ -22,8 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..inference.capabilities import torch_bf16_note, unavailable
 from ..machine import cpu_name
-from .capabilities import torch_bf16_note, unavailable
 
 CPU_CONFIGS = ("torch:fp32", "torch:bf16", "onnxruntime:fp32", "openvino:fp32",
                "openvino:bf16")
@@ -41,7 +42,8 @@ def parse_config(text: str):
 
 def parse_args(argv=None):
     """Read the command-line options."""
-    parser = argparse.ArgumentParser(prog="benchmark", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="backend_benchmark",
+                                     description=__doc__.splitlines()[0])
     parser.add_argument("--configs", nargs="+", default=None,
                         help="backend[/backend_device]:precision entries (default: the CPU "
                              f"set {' '.join(CPU_CONFIGS)}, or the GPU set when CUDA is up)")
@@ -69,7 +71,7 @@ def run_worker(args) -> int:
     import torch
 
     torch.set_num_threads(args.threads)
-    from .engine import StereoEngine
+    from ..inference.engine import StereoEngine
     from .export import fixed_pair
 
     config = parse_config(spec["config"])
@@ -215,6 +217,13 @@ def _machine() -> str:
     except ImportError:
         pass
     return cpu_name()
+
+
+def deprecated_main(argv=None) -> int:
+    """Run :func:`main` under the old name ``benchmark``, saying the new one first."""
+    print("benchmark: deprecated name, use backend_benchmark (same options); "
+          "benchmark goes away in the next release", file=sys.stderr)
+    return main(argv)
 
 
 if __name__ == "__main__":

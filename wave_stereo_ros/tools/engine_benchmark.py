@@ -1,6 +1,6 @@
-"""Time the torch engine on one resolution: ``python -m wave_stereo_ros.inference.benchmark``.
+"""Time the torch engine at one resolution (``python -m wave_stereo_ros.tools.engine_benchmark``).
 
-The torch backend always, since the breakdown profiles its module tree (``benchmark``
+The torch backend always, since the breakdown profiles its module tree (``backend_benchmark``
 compares the backends). Prints the median and minimum latency, CPU time, peak memory and a
 per-stage breakdown of the network in the layout of the paper's runtime table. On the CPU it
 also prints the network's multiply-accumulates per second next to a plain matrix product's on
@@ -19,10 +19,10 @@ import torch
 from torch.profiler import ProfilerActivity, profile
 from torch.utils.flop_counter import FlopCounterMode
 
+from ..inference.engine import StereoEngine
 from ..model import pgcp_schedule
 from ..model.stages import STAGES
 from ..settings import ENGINE, add_arguments
-from .engine import StereoEngine
 
 STAGE_LABELS = {
     STAGES[0]: "feature extraction",

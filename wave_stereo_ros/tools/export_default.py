@@ -1,6 +1,6 @@
 """Turn a training run into the bundled default weights and their model card.
 
-``python -m wave_stereo_ros.training.export_default --run runs/default``
+``python -m wave_stereo_ros.tools.export_default --run runs/default``
 
 1. reads the run's latest resumable checkpoint (``RUN/last.pth``, or ``--checkpoint``);
 2. writes ``wave_stereo_ros/weights/default.pth``: fp16 state_dict + config via the model's
@@ -27,7 +27,7 @@ import torch
 from ..inference import DEFAULT_WEIGHTS
 from ..model import CheckpointError, model_from_checkpoint, save_checkpoint
 from ..offline.sgbm_comparison import compare, format_table
-from .train import LAST_CHECKPOINT
+from ..training.train import LAST_CHECKPOINT
 
 MAX_BYTES = 16 * 1024 * 1024
 
@@ -145,7 +145,7 @@ def model_card(record: Dict, scores: Dict, train_rows, val_rows) -> str:
 
 def main(argv: Optional[List[str]] = None) -> int:
     """Export, evaluate and document the latest checkpoint of a run."""
-    parser = argparse.ArgumentParser(prog="python -m wave_stereo_ros.training.export_default",
+    parser = argparse.ArgumentParser(prog="python -m wave_stereo_ros.tools.export_default",
                                      description=__doc__.split("\n\n")[0])
     parser.add_argument("--run", type=Path, default=Path("runs/default"),
                         help="training run folder (its last.pth and CSV logs are used)")

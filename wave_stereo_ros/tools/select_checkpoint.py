@@ -1,6 +1,6 @@
 """Score checkpoints side by side on the same held-out synthetic scenes, to pick one to ship.
 
-``python -m wave_stereo_ros.training.select_checkpoint A.pth B.pth --scenes 32 --crop 192 384``
+``python -m wave_stereo_ros.tools.select_checkpoint A.pth B.pth --scenes 32 --crop 192 384``
 
 The selection rule for the bundled weights: candidates are compared here, on scenes no
 training run draws (the validation seed), at the iterations they will run at (the engine's
@@ -17,7 +17,7 @@ import torch
 
 from ..model import CheckpointError, model_from_checkpoint
 from ..settings import DEFAULTS
-from .train import validate
+from ..training.train import validate
 
 SELECTION_SEED = 1000
 """The scenes of every comparison; validation adds the offset that keeps them out of training."""

@@ -1,11 +1,12 @@
 """Every backend and precision against torch fp32 on the shared parity fixture.
 
-``python -m wave_stereo_ros.inference.parity_check [CONFIG ...]`` runs the fixture's
-seeded weights (shared/reference/parity.md) on its 160×320 Motorcycle pair, 8 iterations,
-and prints per configuration (``backend[/backend_device]:precision``) the agreement with
-torch fp32 and with the release's own output: % of pixels within 0.01 px (the fp32 bar is
-99.9 %), within 1 px, and max/mean |Δ|. A precision this CPU's runtime does not report is
-listed as not available here; a configuration that fails otherwise is listed with its error.
+``python -m wave_stereo_ros.tools.parity_check [CONFIG ...]`` runs the fixture's seeded
+weights (docs/testing.md, "Parity with the authors' implementation") on its 160×320
+Motorcycle pair, 8 iterations, and prints per configuration
+(``backend[/backend_device]:precision``) the agreement with torch fp32 and with the
+release's own output: % of pixels within 0.01 px (the fp32 bar is 99.9 %), within 1 px, and
+max/mean |Δ|. A precision this CPU's runtime does not report is listed as not available
+here; a configuration that fails otherwise is listed with its error.
 """
 
 import argparse
@@ -14,15 +15,15 @@ from pathlib import Path
 
 import numpy as np
 
+from ..inference.capabilities import unavailable
 from .backend_benchmark import agreement, parse_config
-from .capabilities import unavailable
 
 FIXTURE = Path(__file__).resolve().parents[2] / "test" / "data" / "parity_motorcycle_160x320.npz"
 
 
 def parse_args(argv=None):
     """Read the command-line options."""
-    parser = argparse.ArgumentParser(prog="python -m wave_stereo_ros.inference.parity_check",
+    parser = argparse.ArgumentParser(prog="python -m wave_stereo_ros.tools.parity_check",
                                      description=__doc__.splitlines()[0])
     parser.add_argument("configs", nargs="*", default=["torch:fp32", "torch:bf16",
                                                        "onnxruntime:fp32", "openvino:fp32",
@@ -35,14 +36,15 @@ def parse_args(argv=None):
 
 def main(argv=None) -> int:
     """Print the agreement table; exit 1 if an fp32 configuration misses the 99.9 % bar."""
+    from ..inference.engine import StereoEngine
     from ..model import WaveStereo, fill_deterministic
-    from .engine import StereoEngine
 
     args = parse_args(argv)
     fixture = dict(np.load(args.fixture))
     model = fill_deterministic(WaveStereo(), int(fixture["seed"])).eval()
     pair = fixture["left_rgb"], fixture["right_rgb"]
-    reference = StereoEngine.from_model(model, device=args.device).infer(*pair)
+    reference = StereoEngine.from_model(model, device=args.device, backend="torch",
+                                         precision="fp32").infer(*pair)
     release = fixture["disp_consistency_guided_it8"]
     print(f"parity fixture 160x320, 8 iterations; torch fp32 on {reference.device}")
     print("| config | device | vs torch fp32: ≤0.01 px % | ≤1 px % | max|Δ| | mean|Δ| "

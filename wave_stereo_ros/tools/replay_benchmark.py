@@ -1,6 +1,6 @@
 """Replay throughput against the engine's own throughput on the same pairs (target ≥ 95 %).
 
-``python -m wave_stereo_ros.offline.benchmark INPUT_BAG SCRATCH_BAG [replay_bag options]``
+``python -m wave_stereo_ros.tools.replay_benchmark INPUT_BAG SCRATCH_BAG [replay_bag options]``
 
 1. a warm-up replay into ``SCRATCH_BAG`` that also records the decoded pairs;
 2. the engine alone on exactly those pairs, back to back (pairs/s);
@@ -12,7 +12,7 @@ the timed replay's wall time spent inside the engine; it asserts nothing.
 import sys
 import time
 
-from .replay_bag import build_engine, build_parser, options_from_args, replay
+from ..offline.replay_bag import build_engine, build_parser, options_from_args, replay
 
 
 class _RecordingEngine:
@@ -30,7 +30,7 @@ class _RecordingEngine:
 def main(argv=None) -> int:
     """Run the three steps and print the comparison."""
     parser = build_parser()
-    parser.prog = "python -m wave_stereo_ros.offline.benchmark"
+    parser.prog = "python -m wave_stereo_ros.tools.replay_benchmark"
     args = parser.parse_args(argv)
     options = options_from_args(args)
     options.progress = False

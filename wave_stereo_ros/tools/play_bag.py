@@ -30,8 +30,7 @@ from wave_stereo_ros.pipeline.bagio import (
 )
 from wave_stereo_ros.pipeline.sync import stamp_nanoseconds
 from wave_stereo_ros.pipeline.typestore import DISPARITY_IMAGE
-
-from .executor import BackgroundSpinner
+from wave_stereo_ros.ros.executor import BackgroundSpinner
 
 STEREO_INPUTS = ('/stereo/left/image_rect', '/stereo/right/image_rect',
                  '/stereo/left/camera_info', '/stereo/right/camera_info',
@@ -195,3 +194,7 @@ def main(argv=None) -> int:
         return 130
     finally:
         spinner.stop()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,6 +1,6 @@
 """Time training steps in fp32 and in bf16 autocast side by side on this CPU.
 
-``python -m wave_stereo_ros.training.step_benchmark --crop 128 256 --batch-size 2 --steps 6``
+``python -m wave_stereo_ros.tools.step_benchmark --crop 128 256 --batch-size 2 --steps 6``
 
 Both precisions run the training loop's own :func:`~.train.train_step` (forward, fp32
 sequence loss, backward, clipping, AdamW, OneCycle) on the same synthetic batch, each with
@@ -21,16 +21,16 @@ from torch.utils.data import default_collate
 from ..inference.capabilities import torch_bf16_note
 from ..machine import cpu_name
 from ..model import WaveStereo, WaveStereoConfig
-from .augment import AugmentConfig
-from .data import TrainingMixture, build_source
-from .train import build_optimiser, build_parser, train_step
+from ..training.augment import AugmentConfig
+from ..training.data import TrainingMixture, build_source
+from ..training.train import build_optimiser, build_parser, train_step
 
 PRECISIONS = ("fp32", "bf16")
 
 
 def parse_args(argv=None):
     """Read the command-line options."""
-    p = argparse.ArgumentParser(prog="python -m wave_stereo_ros.training.step_benchmark",
+    p = argparse.ArgumentParser(prog="python -m wave_stereo_ros.tools.step_benchmark",
                                 description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--crop", type=int, nargs=2, default=(128, 256), metavar=("H", "W"))
