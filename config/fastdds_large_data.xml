@@ -1,7 +1,7 @@
 <?xml version="1.0" encoding="UTF-8" ?>
 <!--
   Fast DDS participant profile for stereo_node's large messages (a 1280x720 frame publishes
-  about 29 MB: a 15 MB coloured cloud, 3.7 MB images).
+  about 29 MB: a 15 MB colored cloud, 3.7 MB images).
 
   Fast DDS's built-in shared-memory transport has a 512 KB segment. A message larger than
   the segment goes over UDP instead, in 64 KB fragments that overflow the default socket

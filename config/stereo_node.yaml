@@ -16,7 +16,7 @@
     scale_upsampling: "bilinear"          # or "guided" (edge-aware, by the left image)
     engine_failures_before_rebuild: 3     # 1..1000 failed frames in a row: ERROR, rebuild the engine
 
-    # Input synchronisation and QoS.
+    # Input synchronization and QoS.
     approximate_sync: false
     slop: 0.01                # seconds, approximate sync only
     queue_size: 10
@@ -24,7 +24,7 @@
     reliable_qos: false       # true for `ros2 bag play`; false = SensorData (best effort)
     image_transport: "raw"    # or "compressed": subscribe to <image topic>/compressed (jpeg/png)
 
-    # Outputs. Cloud, colour and confidence are only computed while they have subscribers.
+    # Outputs. Cloud, color and confidence are only computed while they have subscribers.
     publish_point_cloud: true
     point_cloud:
       use_color: true

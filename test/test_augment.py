@@ -19,9 +19,9 @@ from wave_stereo_ros.training.synthetic import SyntheticConfig, SyntheticStereoD
 SCENES = SyntheticStereoDataset(10, SyntheticConfig(height=96, width=160, max_disparity=40.0,
                                                     min_disparity_span=30.0,
                                                     non_lambertian_probability=0.0), seed=11)
-NO_CAMERA = dict(gamma_probability=0.0, colour_cast_probability=0.0, vignetting_probability=0.0,
+NO_CAMERA = dict(gamma_probability=0.0, color_cast_probability=0.0, vignetting_probability=0.0,
                  sensor_noise_probability=0.0, jpeg_probability=0.0)
-NO_PHOTOMETRIC = dict(asymmetric_colour_probability=0.0, brightness=0.0, contrast=0.0,
+NO_PHOTOMETRIC = dict(asymmetric_color_probability=0.0, brightness=0.0, contrast=0.0,
                       saturation=0.0, hue=0.0, grayscale_probability=0.0, blur_probability=0.0,
                       noise_probability=0.0, erase_probability=0.0, **NO_CAMERA)
 GREY = np.full((64, 128, 3), 128, np.uint8)
@@ -104,7 +104,7 @@ def test_crop_cuts_the_same_window_from_every_map():
 
 def test_photometric_changes_leave_disparity_alone_and_same_seed_repeats():
     config = AugmentConfig(crop_size=(64, 128), min_log2_scale=0.0, max_log2_scale=0.0,
-                           stretch_probability=0.0, asymmetric_colour_probability=1.0,
+                           stretch_probability=0.0, asymmetric_color_probability=1.0,
                            grayscale_probability=0.0, noise_probability=1.0,
                            blur_probability=1.0, erase_probability=1.0)
     left, right, disparity, valid = smooth_pair(3)
@@ -125,12 +125,12 @@ def test_photometric_changes_leave_disparity_alone_and_same_seed_repeats():
         assert len(rows) == 1  # the disparity is that window's, unchanged
         found.append((slice(rows[0], rows[0] + 64), slice(cols[0], cols[0] + 128)))
         np.testing.assert_array_equal(out[3], valid[found[-1]])
-    # ...while the photometric changes did alter that window's colours, and plain did not.
+    # ...while the photometric changes did alter that window's colors, and plain did not.
     assert np.abs(first[0].astype(int) - left[found[0]]).mean() > 1.0
     np.testing.assert_array_equal(plain[0], left[found[1]])
 
 
-def test_erasing_paints_right_patches_with_the_mean_colour():
+def test_erasing_paints_right_patches_with_the_mean_color():
     config = AugmentConfig(crop_size=(64, 128), erase_probability=1.0, max_erased_patches=1)
     right = np.random.default_rng(0).integers(0, 255, (64, 128, 3), dtype=np.uint8)
     erased = erase_right_patches(right, config, np.random.default_rng(2))
@@ -160,9 +160,9 @@ def camera_only(**effects):
     return AugmentConfig(crop_size=(64, 128), **{**NO_CAMERA, **effects})
 
 
-def test_gamma_and_colour_cast_stay_in_range_and_differ_between_views():
+def test_gamma_and_color_cast_stay_in_range_and_differ_between_views():
     # Mid-grey 128 becomes 255·(128/255)^γ·g with γ in 2^±0.3 and g in 1 ± 0.08 per channel.
-    config = camera_only(gamma_probability=1.0, colour_cast_probability=1.0)
+    config = camera_only(gamma_probability=1.0, color_cast_probability=1.0)
     low = 255 * (128 / 255) ** (2 ** 0.3) * 0.92
     high = 255 * (128 / 255) ** (2 ** -0.3) * 1.08
     left, right = camera_effects(GREY, GREY, config, np.random.default_rng(0))
@@ -210,7 +210,7 @@ def test_jpeg_leaves_8x8_block_edges():
 def test_camera_effects_leave_geometry_alone():
     left, right, disparity, valid = smooth_pair(3)
     base = AugmentConfig(crop_size=(64, 128), **NO_PHOTOMETRIC)
-    camera = dataclasses.replace(base, gamma_probability=1.0, colour_cast_probability=1.0,
+    camera = dataclasses.replace(base, gamma_probability=1.0, color_cast_probability=1.0,
                                  vignetting_probability=1.0, sensor_noise_probability=1.0,
                                  jpeg_probability=1.0)
     plain = augment(left, right, disparity, valid, base, np.random.default_rng(4))

@@ -1,4 +1,4 @@
-"""The engine: input checks, colour handling, settings, devices, padding and disparity scaling."""
+"""The engine: input checks, color handling, settings, devices, padding and disparity scaling."""
 
 from pathlib import Path
 

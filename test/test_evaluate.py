@@ -97,17 +97,17 @@ def test_round_trip_metrics_equal_the_constructed_errors(format, tmp_path, capsy
 
     error_map = cv2.imread(str(files_dir / [n for n in pngs if n.endswith("_error.png")][0]))
     frame_width = ground_truth().shape[1]
-    assert error_map.shape[1] > frame_width + 40  # the frame plus its colour bar and labels
+    assert error_map.shape[1] > frame_width + 40  # the frame plus its color bar and labels
 
 
-def test_pictures_carry_the_frames_metrics_and_a_colour_bar_in_px(tmp_path, monkeypatch):
+def test_pictures_carry_the_frames_metrics_and_a_color_bar_in_px(tmp_path, monkeypatch):
     _, names, output_bag = run_round_trip("middlebury", tmp_path)
     figures = []
     write_figure = evaluate.write_figure
 
-    def recording(path, rgb, colour_map, low, high, unit, title):
-        figures.append((Path(path), rgb.shape[:2], colour_map, (low, high), unit, title))
-        write_figure(path, rgb, colour_map, low, high, unit, title)
+    def recording(path, rgb, color_map, low, high, unit, title):
+        figures.append((Path(path), rgb.shape[:2], color_map, (low, high), unit, title))
+        write_figure(path, rgb, color_map, low, high, unit, title)
 
     monkeypatch.setattr(evaluate, "write_figure", recording)
     evaluate.evaluate(output_bag, tmp_path / "eval", evaluate.EvaluationOptions(
@@ -123,12 +123,12 @@ def test_pictures_carry_the_frames_metrics_and_a_colour_bar_in_px(tmp_path, monk
                                                 f".{stem}_error.partial.png")
         assert (tmp_path / "eval" / f"{stem}_disparity.png").is_file()
         assert not disparity.exists()
-        size, colour_map, value_range, unit, title = d_rest
-        assert (colour_map, unit) == ("turbo", "disparity (px)")
+        size, color_map, value_range, unit, title = d_rest
+        assert (color_map, unit) == ("turbo", "disparity (px)")
         assert value_range == pytest.approx((60.125, 62.4375))
         assert title.split("\n") == [f"{name}: predicted disparity (black = invalid)", scores]
-        _, colour_map, value_range, unit, title = e_rest
-        assert (colour_map, unit) == ("inferno", "|error| (px)")
+        _, color_map, value_range, unit, title = e_rest
+        assert (color_map, unit) == ("inferno", "|error| (px)")
         assert value_range == (0.0, visualize.ERROR_SCALE_PX)
         assert title.split("\n") == [
             f"{name}: |prediction - ground truth| (white = hole, black = not scored)", scores]
@@ -137,7 +137,7 @@ def test_pictures_carry_the_frames_metrics_and_a_colour_bar_in_px(tmp_path, monk
             assert picture.shape[1] > size[1] + 40  # the frame plus its bar
 
 
-def test_write_figure_draws_the_title_and_a_colour_bar_labelled_in_the_unit(tmp_path,
+def test_write_figure_draws_the_title_and_a_color_bar_labelled_in_the_unit(tmp_path,
                                                                          monkeypatch):
     from matplotlib.figure import Figure
 
@@ -150,7 +150,7 @@ def test_write_figure_draws_the_title_and_a_colour_bar_labelled_in_the_unit(tmp_
         return savefig(figure, *args, **kwargs)
 
     monkeypatch.setattr(Figure, "savefig", recording)
-    rgb = visualize.colourise_disparity(ground_truth(), 60.0, 62.5)
+    rgb = visualize.colorize_disparity(ground_truth(), 60.0, 62.5)
     path = tmp_path / "frame.png"
     visualize.write_figure(path, rgb, "turbo", 60.0, 62.5, "disparity (px)",
                            "frame0: predicted disparity\nEPE 1.94 px, bad-3 40.0 %")

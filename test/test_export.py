@@ -15,7 +15,7 @@ import torch
 
 from wave_stereo_ros.inference import DEFAULT_WEIGHTS, StereoEngine
 from wave_stereo_ros.inference import export as export_module
-from wave_stereo_ros.inference.export import ExportSettings, export_onnx, state_sha256
+from wave_stereo_ros.inference.export import NetworkSettings, export_onnx, state_sha256
 from wave_stereo_ros.model import WaveStereo, export_ops, fill_deterministic
 from wave_stereo_ros.model.cost_volume import _diagonals, _diagonals_by_reshape
 from wave_stereo_ros.model.upsampling import (
@@ -105,7 +105,7 @@ def torch_result(parity_model, fixture):
 
 
 def test_export_writes_a_checked_model_and_its_metadata(parity_model, tmp_path):
-    settings = ExportSettings(64, 96, iterations=1, pgcp_every=0, upsample_mode="standard")
+    settings = NetworkSettings(64, 96, iterations=1, pgcp_every=0, upsample_mode="standard")
     path = tmp_path / "m.onnx"
     info = export_onnx(parity_model, path, settings, "ab" * 32, weights="parity.pth")
     onnx.checker.check_model(str(path))
@@ -133,7 +133,7 @@ def test_export_writes_a_checked_model_and_its_metadata(parity_model, tmp_path):
 ])
 def test_export_settings_are_checked_before_tracing(bad, message):
     with pytest.raises(ValueError, match=message):
-        ExportSettings(**{"height": 64, "width": 96, **bad})
+        NetworkSettings(**{"height": 64, "width": 96, **bad})
 
 
 @pytest.mark.parametrize("backend", ["onnxruntime", "openvino"])

@@ -18,7 +18,7 @@ import pytest
 from wave_stereo_ros.inference import StereoEngine
 from wave_stereo_ros.inference import export as export_module
 from wave_stereo_ros.inference.export import (
-    ExportSettings,
+    NetworkSettings,
     cached_export,
     file_sha256,
     metadata_path,
@@ -26,7 +26,7 @@ from wave_stereo_ros.inference.export import (
 from wave_stereo_ros.model import WaveStereo, fill_deterministic, variant_config
 
 RUN = dict(iterations=1, pgcp_every=0, upsample_mode="standard")
-SETTINGS = ExportSettings(64, 96, **RUN)
+SETTINGS = NetworkSettings(64, 96, **RUN)
 NAME = SETTINGS.name()
 BACKENDS = ("onnxruntime", "openvino")
 
@@ -181,7 +181,7 @@ def test_a_model_the_runtime_rejects_twice_is_an_error_naming_the_file_and_the_f
 EXPORTER = """
 import sys, time
 from pathlib import Path
-from wave_stereo_ros.inference.export import ExportSettings, cached_export
+from wave_stereo_ros.inference.export import NetworkSettings, cached_export
 from wave_stereo_ros.model import WaveStereo, fill_deterministic, variant_config
 
 root, me = Path(sys.argv[1]), sys.argv[2]
@@ -189,7 +189,7 @@ model = fill_deterministic(WaveStereo(variant_config("compact"))).eval()
 (root / f"ready-{me}").touch()
 while not (root / "go").exists():
     time.sleep(0.01)
-settings = ExportSettings(64, 96, iterations=1, pgcp_every=0, upsample_mode="standard")
+settings = NetworkSettings(64, 96, iterations=1, pgcp_every=0, upsample_mode="standard")
 cached = cached_export(model, settings, root)
 print("RESULT", cached.exported, cached.sha256, flush=True)
 """

@@ -50,6 +50,24 @@ def test_config_yaml_round_trip_and_release_spelling(tmp_path):
         WaveStereoConfig(context_upsample_mode="nearest")
 
 
+def test_config_defaults_and_limits_are_the_engine_settings():
+    from wave_stereo_ros.model.config import validate_iterations, validate_runtime
+    from wave_stereo_ros.settings import DEFAULTS
+
+    config = WaveStereoConfig()
+    assert (config.inference_iters, config.tf_refine_every, config.context_upsample_mode) == (
+        DEFAULTS["iterations"], DEFAULTS["pgcp_every"], DEFAULTS["upsample_mode"])
+    with pytest.raises(ValueError, match="inference_iters must be in 1..32, got 33"):
+        WaveStereoConfig(inference_iters=33)
+    with pytest.raises(ValueError, match="iterations must be an integer, got 2.5"):
+        validate_iterations(2.5)
+    with pytest.raises(ValueError, match="PGCP period must be in 0..32, got -1"):
+        validate_runtime(-1, "standard", 1.0)
+    with pytest.raises(ValueError, match="upsample mode must be one of consistency_guided, "
+                                         "standard, got 'nearest'"):
+        validate_runtime(3, "nearest", 1.0)
+
+
 def test_correlation_matches_definition():
     g = torch.Generator().manual_seed(1)
     left, right = torch.randn(2, 5, 3, 20, generator=g), torch.randn(2, 5, 3, 20, generator=g)

@@ -307,7 +307,7 @@ def test_decimation_confidence_threshold_and_depth_limits(harness):
 
 
 def test_expensive_outputs_only_with_subscribers_or_when_enabled(harness, monkeypatch):
-    built = {'cloud plane': 0, 'colour plane': 0, 'confidence plane': 0, 'depth_image': 0}
+    built = {'cloud plane': 0, 'color plane': 0, 'confidence plane': 0, 'depth_image': 0}
     original_depth_image = stereo_node.outputs.depth_image
 
     def counting_depth_image(*args, **kwargs):
@@ -320,7 +320,7 @@ def test_expensive_outputs_only_with_subscribers_or_when_enabled(harness, monkey
         def __init__(self, *args, **kwargs):
             super().__init__(*args, **kwargs)
             built['cloud plane'] += self.cloud is not None
-            built['colour plane'] += self.color is not None
+            built['color plane'] += self.color is not None
             built['confidence plane'] += self.confidence is not None
 
     monkeypatch.setattr(stereo_node.outputs, 'FramePlanes', CountingPlanes)
@@ -337,7 +337,7 @@ def test_expensive_outputs_only_with_subscribers_or_when_enabled(harness, monkey
     built.update({name: 0 for name in built})
     depth_infos = len(harness.sink.messages('depth/camera_info'))
     harness.frame()
-    assert built == {'cloud plane': 0, 'colour plane': 0, 'confidence plane': 0,
+    assert built == {'cloud plane': 0, 'color plane': 0, 'confidence plane': 0,
                      'depth_image': 0}
 
     harness.sink.subscribe('depth')
@@ -520,7 +520,7 @@ def test_exact_sync_with_stamps_that_never_match_publishes_nothing(harness):
     harness.assert_only_barrier_answered('disparity', answers, harness.barrier())
     answered = harness.sink.stamps_after('disparity', answers)
     assert harness.node.processed_frames - processed == len(answered)  # the barrier's alone
-    if unpaired is not None:  # our synchroniser also reports what it threw away
+    if unpaired is not None:  # our synchronizer also reports what it threw away
         # 15 never-matching messages per input against queues of 10: 5 per input pushed out.
         status = harness.sink.diagnostics()
         assert int(status['unpaired_messages']) >= int(unpaired) + 4 * 5

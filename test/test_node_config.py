@@ -7,7 +7,7 @@ import pytest
 import rclpy
 import yaml
 
-from wave_stereo_ros.ros.parameters import DEFAULTS, PARAMETERS
+from wave_stereo_ros.ros.parameters import PARAMETER_DEFAULTS, PARAMETERS
 from wave_stereo_ros.ros.stereo_inputs import INPUTS
 from wave_stereo_ros.ros.stereo_node import StereoNode
 
@@ -43,9 +43,9 @@ def yaml_parameters(path=CONFIG):
 
 def test_yaml_holds_exactly_the_declared_defaults_with_their_types():
     values = yaml_parameters()
-    assert values == DEFAULTS
+    assert values == PARAMETER_DEFAULTS
     for name, value in values.items():
-        assert type(value) is type(DEFAULTS[name]), name
+        assert type(value) is type(PARAMETER_DEFAULTS[name]), name
 
 
 def test_every_parameter_has_a_description_and_numbers_have_ranges():

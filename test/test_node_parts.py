@@ -10,7 +10,12 @@ from wave_stereo_ros.ros.callback_guard import CallbackGuard
 from wave_stereo_ros.ros.frame_stats import FrameStats
 from wave_stereo_ros.ros.latest_slot import LatestSlot
 from wave_stereo_ros.ros.package_logging import forward_package_logs, stop_forwarding
-from wave_stereo_ros.ros.parameters import DEFAULTS, PARAMETERS, cross_check, engine_arguments
+from wave_stereo_ros.ros.parameters import (
+    PARAMETER_DEFAULTS,
+    PARAMETERS,
+    cross_check,
+    engine_arguments,
+)
 
 
 def test_slot_keeps_only_the_newest_item_and_counts_the_replaced_ones():
@@ -91,16 +96,29 @@ def test_parameter_table_matches_the_issue_list():
         0.05, 1.0)
     backend = next(spec for spec in PARAMETERS if spec.name == 'backend').descriptor()
     assert backend.additional_constraints == 'one of: auto, torch, onnxruntime, openvino'
-    assert DEFAULTS['iterations'] == 8 and DEFAULTS['pgcp_every'] == 3
+    assert PARAMETER_DEFAULTS['iterations'] == 8 and PARAMETER_DEFAULTS['pgcp_every'] == 3
+
+
+def test_every_setting_is_one_parameter_with_its_default_help_and_limits():
+    from wave_stereo_ros import settings
+
+    names = [spec.name for spec in PARAMETERS]
+    assert sorted(names) == sorted(settings.SETTINGS) and len(set(names)) == len(names)
+    for spec in PARAMETERS:
+        setting = settings.SETTINGS[spec.name]
+        assert (spec.default, spec.description, spec.value_range, spec.choices) == (
+            setting.default, setting.help, setting.limits, setting.choices), spec.name
+    assert PARAMETER_DEFAULTS == settings.DEFAULTS
 
 
 def test_cross_check_and_engine_arguments():
-    assert cross_check(DEFAULTS) is None
-    reason = cross_check({**DEFAULTS, 'point_cloud.min_depth': 5.0, 'point_cloud.max_depth': 5.0})
+    assert cross_check(PARAMETER_DEFAULTS) is None
+    reason = cross_check({**PARAMETER_DEFAULTS, 'point_cloud.min_depth': 5.0,
+                          'point_cloud.max_depth': 5.0})
     assert 'min_depth (5.0) must be smaller than point_cloud.max_depth (5.0)' in reason
-    assert cross_check({**DEFAULTS, 'backend': 'tensorflow'}) == (
+    assert cross_check({**PARAMETER_DEFAULTS, 'backend': 'tensorflow'}) == (
         "backend must be one of auto, torch, onnxruntime, openvino, got 'tensorflow'")
-    assert engine_arguments(DEFAULTS) == {
+    assert engine_arguments(PARAMETER_DEFAULTS) == {
         'weights': '', 'device': 'auto', 'precision': 'auto', 'backend': 'auto',
         'backend_device': '', 'iterations': 8, 'max_disparity': 192, 'pgcp_every': 3,
         'upsample_mode': 'consistency_guided', 'network_scale': 1.0,
@@ -117,7 +135,7 @@ def test_command_line_flags_come_from_the_same_table_with_its_ranges(capsys):
     args = parser.parse_args(['--iterations', '4', '--network-scale', '0.5',
                               '--backend', 'openvino', '--max-depth', '20'])
     values = settings.chosen(args, settings.ENGINE + settings.OUTPUT)
-    assert values == {**{name: DEFAULTS[name] for name in values}, 'iterations': 4,
+    assert values == {**{name: PARAMETER_DEFAULTS[name] for name in values}, 'iterations': 4,
                       'network_scale': 0.5, 'backend': 'openvino', 'point_cloud.max_depth': 20.0}
     for argv, text in ((['--iterations', '99'], 'iterations must be in 1..32, got 99'),
                        (['--network-scale', 'half'], "expected float, got 'half'"),
@@ -160,7 +178,7 @@ def test_callback_guard_counts_per_kind_logs_each_kind_once_and_returns_the_fall
     assert guard.wrap('quiet', callback)(-3) is None  # the default fallback
 
 
-def test_raw_taken_images_decode_as_views_with_a_synchroniser_ready_stamp():
+def test_raw_taken_images_decode_as_views_with_a_synchronizer_ready_stamp():
     import numpy as np
     from builtin_interfaces.msg import Time
     from rclpy.serialization import serialize_message

@@ -1,4 +1,4 @@
-"""stereo_node against hostile input streams, with both synchronisers, over real DDS.
+"""stereo_node against hostile input streams, with both synchronizers, over real DDS.
 
 Stamps that ROS time cannot hold, bursts of unpaired future, past and duplicate stamps, a clock
 that goes back under use_sim_time, callbacks that raise, and a seeded fuzz stream of a few
@@ -120,7 +120,7 @@ def test_other_unpaired_bursts_delay_pairing_by_at_most_the_tolerance(harness, k
             assert time.monotonic() < deadline, f'no valid set answered {ANSWER_S} s after {kind}'
 
 
-def test_the_clock_going_back_under_sim_time_empties_the_synchroniser():
+def test_the_clock_going_back_under_sim_time_empties_the_synchronizer():
     with synchronizer('fallback' if np.random.default_rng().integers(2) else 'message_filters'):
         harness = Harness(namespace='/sim_time', reliable_qos=True, max_disparity=16,
                           use_sim_time=True)
@@ -155,7 +155,7 @@ def test_the_clock_going_back_under_sim_time_empties_the_synchroniser():
 
 def test_callbacks_that_raise_are_counted_and_the_node_keeps_running(harness, monkeypatch):
     errors_before, = counts(harness, 'callback_errors')
-    slot = harness.node._slot  # no public way to make the synchroniser's hand-off fail
+    slot = harness.node._slot  # no public way to make the synchronizer's hand-off fail
     original_put = slot.put
     calls = []
 
@@ -169,9 +169,9 @@ def test_callbacks_that_raise_are_counted_and_the_node_keeps_running(harness, mo
     first = harness.source.stamp()
     publish(harness, enumerate(stereo_set(first)))
     status = diagnostics_after(harness, lambda v: int(v['callback_errors']) > errors_before)
-    assert 'synchroniser hand-off: RuntimeError: injected hand-off failure' in (
+    assert 'synchronizer hand-off: RuntimeError: injected hand-off failure' in (
         status['last_callback_error'])
-    stamp = harness.source.stamp()  # the synchroniser's lock was released: it still pairs
+    stamp = harness.source.stamp()  # the synchronizer's lock was released: it still pairs
     publish(harness, enumerate(stereo_set(stamp)))
     answered_within(harness, stamp)
     assert harness.sink.stamped('disparity', first) is None

@@ -1,4 +1,4 @@
-"""PFM read/write: both byte orders, bottom-up rows, grey and colour, NaN/inf preserved."""
+"""PFM read/write: both byte orders, bottom-up rows, grey and color, NaN/inf preserved."""
 
 import struct
 

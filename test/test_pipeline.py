@@ -55,7 +55,7 @@ RGB = np.arange(2 * 3 * 3, dtype=np.uint8).reshape(2, 3, 3)
     ('rgb8', RGB), ('bgr8', RGB[..., ::-1]),
     ('rgba8', np.concatenate([RGB, np.full((2, 3, 1), 9, np.uint8)], axis=2)),
     ('bgra8', np.concatenate([RGB[..., ::-1], np.full((2, 3, 1), 9, np.uint8)], axis=2))])
-def test_colour_encodings_decode_to_rgb_with_row_padding(encoding, channels):
+def test_color_encodings_decode_to_rgb_with_row_padding(encoding, channels):
     padded = np.zeros((2, channels.shape[1] * channels.shape[2] + 5), np.uint8)
     padded[:, :channels[0].size] = channels.reshape(2, -1)
     msg = RawImage(padded.tobytes(), 2, 3, encoding, padded.shape[1])
@@ -129,7 +129,7 @@ def test_back_projection_of_known_pixels_with_cx_offset():
     assert cloud.header.frame_id == 'left_optical'
 
 
-def test_point_cloud_decimation_depth_limits_and_colour():
+def test_point_cloud_decimation_depth_limits_and_color():
     camera = stereo_camera()
     disparity = np.full((HEIGHT, WIDTH), 50.0, np.float32)  # Z = 1 m everywhere
     disparity[:, :WIDTH // 2] = 10.0  # Z = 5 m on the left half
@@ -180,12 +180,12 @@ def test_messages_round_trip_through_cdr_and_rclpy():
     assert [f.name for f in received.fields] == ['x', 'y', 'z']
 
 
-def test_colour_and_confidence_images():
+def test_color_and_confidence_images():
     disparity = np.array([[0.0, 96.0, np.nan]], np.float32)
-    colour = outputs.color_image(outputs.header(0, 0, 'f'), disparity,
+    color = outputs.color_image(outputs.header(0, 0, 'f'), disparity,
                                  outputs.DisparityRange(0.0, 192.0))
-    rgb = colour.data.reshape(1, 3, 3)
-    assert colour.encoding == 'rgb8' and rgb[0, 2].tolist() == [0, 0, 0]
+    rgb = color.data.reshape(1, 3, 3)
+    assert color.encoding == 'rgb8' and rgb[0, 2].tolist() == [0, 0, 0]
     assert rgb[0, 0].tolist() != rgb[0, 1].tolist()
     planes = built_planes(np.array([[5.0, 6.0]], np.float32), stereo_camera(),
                           confidence=np.array([[0.25, 1.0]], np.float64))
@@ -399,11 +399,11 @@ def test_planes_built_in_bands_and_on_two_threads_equal_the_whole_frame_at_once(
 
     def build(pool=None):
         built = []
-        for colour in (rgb, None):
+        for color in (rgb, None):
             for decimation in (1, 3):
                 planes = outputs.FramePlanes(
                     disparity, SEARCH, camera, depth=True, color=True, point_cloud=True,
-                    rgb=colour, decimation=decimation, min_depth=0.3, max_depth=4.0,
+                    rgb=color, decimation=decimation, min_depth=0.3, max_depth=4.0,
                     confidence=confidence)
                 planes.build(pool)
                 planes.build_cloud()
@@ -423,7 +423,7 @@ def test_planes_built_in_bands_and_on_two_threads_equal_the_whole_frame_at_once(
     assert build() == in_bands
 
 
-def test_depth_cloud_and_colour_share_the_disparity_images_validity():
+def test_depth_cloud_and_color_share_the_disparity_images_validity():
     """Invalid in the DisparityImage (outside the search range, or NaN) is invalid everywhere.
 
     Depth and cloud points also drop d' <= 0 and depths outside the limits.
@@ -479,3 +479,18 @@ def test_freezing_start_up_objects_keeps_collecting_later_garbage():
         'assert alive() is None\n'
         'assert gc.get_freeze_count() == frozen\n')
     subprocess.run([sys.executable, '-c', script], check=True)
+
+
+def test_output_settings_default_to_the_settings_and_build_from_them():
+    from wave_stereo_ros.pipeline.stereo_set import OutputSettings
+    from wave_stereo_ros.settings import DEFAULTS
+
+    default = OutputSettings()
+    assert (default.max_depth, default.min_depth, default.depth_encoding) == (
+        DEFAULTS['point_cloud.max_depth'], DEFAULTS['point_cloud.min_depth'],
+        DEFAULTS['depth.encoding'])
+    built = OutputSettings.from_settings(
+        {**DEFAULTS, 'point_cloud.max_depth': 20.0, 'publish_point_cloud': False}, depth=True)
+    assert (built.max_depth, built.point_cloud, built.depth) == (20.0, False, True)
+    with pytest.raises(ValueError, match="depth.encoding must be one of 32FC1, 16UC1"):
+        outputs.depth_image(outputs.header(0, 0, 'f'), np.zeros((2, 2), np.float32), '8UC1')

@@ -12,6 +12,7 @@ import os
 import sys
 import threading
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -37,7 +38,7 @@ from wave_stereo_ros.msg import StereoInferenceInfo
 from wave_stereo_ros.offline import evaluate, replay_bag
 from wave_stereo_ros.offline.dataset_to_bag import camera_info
 from wave_stereo_ros.offline.datasets._common import finish_sample
-from wave_stereo_ros.offline.replay_bag import ReplayOptions, replay
+from wave_stereo_ros.offline.replay_bag import DEFAULT_OUTPUT, ReplayOptions, replay
 from wave_stereo_ros.pipeline.bagio import (
     TRUNCATED_INPUT_STATUS,
     BagError,
@@ -85,7 +86,8 @@ def test_every_pair_is_processed_and_written_with_the_input_stamps(tmp_path, sto
 
 def test_output_bag_reads_back_into_rclpy_classes_with_ros2_bag_metadata(tmp_path):
     input_bag = write_input_bag(tmp_path / "in", 2)
-    replay(input_bag, tmp_path / "out", ErrorPatternEngine(), ReplayOptions(color=True))
+    replay(input_bag, tmp_path / "out", ErrorPatternEngine(),
+           ReplayOptions(output=replace(DEFAULT_OUTPUT, color=True)))
     messages, connections = read_bag(tmp_path / "out")
     for topic, cls in {**OUTPUTS, **INPUTS, "/stereo/disparity/color": Image}.items():
         for _, raw in messages[topic]:
@@ -134,7 +136,8 @@ def test_output_bag_reads_back_into_rclpy_classes_with_ros2_bag_metadata(tmp_pat
 def test_depth_in_millimetres_with_zero_for_invalid_and_beyond_the_limits(tmp_path):
     input_bag = write_input_bag(tmp_path / "in", 1)
     replay(input_bag, tmp_path / "out", ErrorPatternEngine(),
-           ReplayOptions(depth_encoding="16UC1", max_depth=0.895))
+           ReplayOptions(output=replace(DEFAULT_OUTPUT, depth_encoding="16UC1",
+                                        max_depth=0.895)))
     messages, _ = read_bag(tmp_path / "out")
     depth = deserialize_message(messages["/stereo/depth"][0][1], Image)
     assert depth.encoding == "16UC1" and depth.step == 2 * WIDTH

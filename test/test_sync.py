@@ -187,7 +187,7 @@ def test_bad_input_index_is_refused():
         sync.add(2, message('x', 0))
 
 
-# The stamp gate in front of both synchronisers ---------------------------------------------
+# The stamp gate in front of both synchronizers ---------------------------------------------
 
 SEC = 1_000_000_000
 NOW = 1_700_000_000 * SEC

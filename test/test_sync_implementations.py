@@ -1,4 +1,4 @@
-"""The node's two synchroniser paths, message_filters and our fallback, pair identically.
+"""The node's two synchronizer paths, message_filters and our fallback, pair identically.
 
 Both are driven through the adapters stereo_node uses (wave_stereo_ros.ros.stereo_inputs), on
 the same seeded streams of messages: sets in order with lone, duplicate, late, early and
@@ -80,7 +80,7 @@ def test_unjittered_sets_all_pair_despite_lone_duplicate_and_past_messages(sync_
 
 
 @pytest.mark.parametrize('sync_class', IMPLEMENTATIONS)
-def test_future_stamped_burst_stalls_an_ungated_synchroniser(sync_class):
+def test_future_stamped_burst_stalls_an_ungated_synchronizer(sync_class):
     """Why the node gates stamps: with the smallest stamp evicted, the present cannot pair."""
     stream = [(0, message(f'future{i}', 10**12 + 15_000 * MS + i * MS)) for i in range(5)]
     for frame in range(20):

@@ -251,7 +251,7 @@ SYNCHRONIZERS = {'message_filters': 'message_filters', 'fallback': 'wave_stereo_
 
 @contextlib.contextmanager
 def synchronizer(name):
-    """Make nodes created inside use the `name` synchroniser ('message_filters' or 'fallback')."""
+    """Make nodes created inside use the `name` synchronizer ('message_filters' or 'fallback')."""
     with pytest.MonkeyPatch.context() as patch:
         if name == 'fallback':
             patch.setattr(stereo_inputs, 'message_filters', None)

@@ -20,7 +20,7 @@ import torch
 
 from .capabilities import ONNXRUNTIME_PROVIDERS, OPENVINO_CAPABILITY, openvino_capabilities
 from .confidence import confidence_mass
-from .export import INPUTS, OUTPUTS, ExportSettings, cached_export
+from .export import INPUTS, OUTPUTS, NetworkSettings, cached_export
 from .preprocess import normalize_and_pad
 
 log = logging.getLogger(__name__)
@@ -43,7 +43,7 @@ class TorchBackend:
         x = torch.from_numpy(np.ascontiguousarray(image)).to(self.device)
         return normalize_and_pad(x.permute(0, 3, 1, 2), (0, 0))
 
-    def run(self, left: np.ndarray, right: np.ndarray, settings: ExportSettings):
+    def run(self, left: np.ndarray, right: np.ndarray, settings: NetworkSettings):
         """Disparity and confidence mass for one padded pair."""
         x_left, x_right = self.prepare(left), self.prepare(right)
         with torch.autocast(self.device.type, dtype=self.autocast_dtype,
@@ -63,10 +63,10 @@ class ExportedBackend:
     def __init__(self, model: torch.nn.Module, cache: Path):
         self.model = model
         self.cache = cache
-        self.compiled: Dict[ExportSettings, object] = {}
+        self.compiled: Dict[NetworkSettings, object] = {}
         self.exports = 0
 
-    def run(self, left: np.ndarray, right: np.ndarray, settings: ExportSettings):
+    def run(self, left: np.ndarray, right: np.ndarray, settings: NetworkSettings):
         """Disparity and confidence mass for one padded pair."""
         runner = self.compiled.get(settings)
         if runner is None:
@@ -77,7 +77,7 @@ class ExportedBackend:
         outputs = self.infer(runner, {INPUTS[0]: left, INPUTS[1]: right})
         return tuple(torch.from_numpy(np.asarray(x, np.float32)) for x in outputs)
 
-    def load(self, settings: ExportSettings):
+    def load(self, settings: NetworkSettings):
         """Compile the cached or exported model; one the runtime rejects is exported again."""
         name = type(self).__name__
         cached = None

@@ -1,7 +1,6 @@
 """Numpy stereo pair in, disparity out: backend, precision, padding and resolution scaling."""
 
 import logging
-import numbers
 import time
 from pathlib import Path
 from typing import Optional
@@ -19,13 +18,20 @@ from ..model import (
 )
 from ..model.config import validate_iterations, validate_runtime
 from ..model.precision import resize_fp32
-from ..settings import BACKENDS, DEFAULTS, RUNTIME_ENGINE_SETTINGS, SCALE_UPSAMPLINGS
+from ..settings import (
+    BACKENDS,
+    DEFAULTS,
+    RUNTIME_ENGINE_SETTINGS,
+    WEIGHT_NAMES,
+    check,
+    choice_problem,
+)
 from .backends import OnnxRuntimeBackend, OpenVinoBackend, TorchBackend
 from .capabilities import this_machine
 from .confidence import confidence_map
 from .device import resolve_device, resolve_precision
 from .errors import WeightsError
-from .export import ExportSettings, cache_root
+from .export import NetworkSettings, cache_root
 from .fusion import fold_batchnorm
 from .preprocess import crop_padding, padding_for, resize_pair, validate_pair
 from .result import StereoResult
@@ -36,7 +42,7 @@ log = logging.getLogger(__name__)
 
 WEIGHTS_DIR = Path(__file__).resolve().parents[1] / "weights"
 DEFAULT_WEIGHTS = WEIGHTS_DIR / "default.pth"
-BUNDLED_WEIGHTS = {"default": "default.pth", "compact": "compact.pth"}
+BUNDLED_WEIGHTS = {name: f"{name}.pth" for name in WEIGHT_NAMES}
 """Names that ``weights`` accepts for the files in ``WEIGHTS_DIR`` (empty = default)."""
 WEIGHTS_HELP = (
     "download the authors' released zeroshot.pth (https://github.com/yamanoko-do/WAVE-Stereo) "
@@ -79,7 +85,7 @@ class StereoEngine:
     Settings are read-only properties; ``configure`` changes the run-time ones.
     """
 
-    def __init__(self, weights: Optional[str] = None, device: str = DEFAULTS["device"],
+    def __init__(self, weights: str = DEFAULTS["weights"], device: str = DEFAULTS["device"],
                  precision: str = DEFAULTS["precision"],
                  iterations: int = DEFAULTS["iterations"],
                  max_disparity: float = DEFAULTS["max_disparity"],
@@ -103,8 +109,9 @@ class StereoEngine:
             backend, precision, self.runtime_choice = (choice.backend, choice.precision,
                                                        choice.reason)
             log.info("%s", choice.reason)
-        if backend not in BACKENDS:
-            raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+        problem = choice_problem("backend", BACKENDS, backend)  # auto is resolved by now
+        if problem:
+            raise ValueError(problem)
         if backend == "torch" and backend_device:
             raise ValueError(f"backend_device {backend_device!r} is for the onnxruntime and "
                              f"openvino backends; the torch backend runs on device=...")
@@ -183,7 +190,9 @@ class StereoEngine:
                   scale_upsampling: Optional[str] = None) -> None:
         """Change run-time settings between frames (no rebuild); ``None`` keeps a setting.
 
-        All values are checked before any is applied, so a ValueError changes nothing.
+        All values are checked before any is applied, so a ValueError changes nothing; the
+        limits and choices are the settings' (:mod:`wave_stereo_ros.settings`), as the node's
+        parameters and the tools' flags have them.
         Exporting backends export once per new network size/setting, then reuse it.
         """
         given = dict(iterations=iterations, max_disparity=max_disparity, pgcp_every=pgcp_every,
@@ -191,18 +200,10 @@ class StereoEngine:
                      scale_upsampling=scale_upsampling)
         new = {k: self._settings[k] if v is None else v for k, v in given.items()}
         validate_iterations(new["iterations"])
-        for name in ("max_disparity", "network_scale"):
-            value = new[name]
-            if (isinstance(value, bool) or not isinstance(value, numbers.Real)
-                    or not np.isfinite(value) or value <= 0):
-                raise ValueError(f"{name} must be a positive number, got {value!r}")
-        if new["network_scale"] > 1:
-            raise ValueError(f"network_scale must be in (0, 1], got {new['network_scale']!r}")
         validate_runtime(new["pgcp_every"], new["upsample_mode"],
                          self._model.config.context_upsample_sigma)
-        if new["scale_upsampling"] not in SCALE_UPSAMPLINGS:
-            raise ValueError(f"scale_upsampling must be one of {SCALE_UPSAMPLINGS}, "
-                             f"got {new['scale_upsampling']!r}")
+        for name in ("max_disparity", "network_scale", "scale_upsampling"):
+            check(name, new[name])
         for name in ("iterations", "pgcp_every"):
             new[name] = int(new[name])
         for name in ("max_disparity", "network_scale"):
@@ -228,7 +229,7 @@ class StereoEngine:
         scale = net_w / width
         small_left, small_right = resize_pair(left, right, (net_h, net_w))
         pad = padding_for((net_h, net_w))
-        exported = ExportSettings(net_h + pad[0], net_w + pad[1], settings["iterations"],
+        exported = NetworkSettings(net_h + pad[0], net_w + pad[1], settings["iterations"],
                                   settings["pgcp_every"], settings["upsample_mode"])
         padded = [np.pad(image, ((pad[0], 0), (0, pad[1]), (0, 0)), mode="edge")[None]
                   for image in (small_left, small_right)]

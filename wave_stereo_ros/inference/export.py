@@ -42,8 +42,11 @@ log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
-class ExportSettings:
-    """What one exported model is specialised for (with the weights, its cache key)."""
+class NetworkSettings:
+    """What one run of the network is fixed to; every backend takes them per call.
+
+    An export is specialised for one such value, which is (with the weights) its cache key.
+    """
 
     height: int
     width: int
@@ -81,7 +84,7 @@ class DeployedStereo(nn.Module):
     ``confidence_mass`` 1×1×H/4×W/4 (:func:`confidence_mass`; the engine resizes it).
     """
 
-    def __init__(self, model: nn.Module, settings: ExportSettings):
+    def __init__(self, model: nn.Module, settings: NetworkSettings):
         super().__init__()
         self.model = model
         self.settings = settings
@@ -99,7 +102,7 @@ class DeployedStereo(nn.Module):
         return pred.disparity, confidence_mass(pred.prob, pred.coarse_disparity), anchor
 
 
-def example_inputs(settings: ExportSettings, left: Optional[np.ndarray] = None,
+def example_inputs(settings: NetworkSettings, left: Optional[np.ndarray] = None,
                    right: Optional[np.ndarray] = None):
     """Torch inputs of the export's layout from uint8 H×W×3 images (zeros when not given)."""
     shape = (settings.height, settings.width, 3)
@@ -128,7 +131,7 @@ def file_sha256(path) -> str:
     return digest.hexdigest()
 
 
-def export_onnx(model: nn.Module, path, settings: ExportSettings, weights_sha256: str,
+def export_onnx(model: nn.Module, path, settings: NetworkSettings, weights_sha256: str,
                 **metadata) -> Dict:
     """Write ``path`` (static-shape ONNX, checked with onnx.checker) and its metadata JSON.
 
@@ -217,7 +220,7 @@ class CachedExport(NamedTuple):
     sha256: str
 
 
-def cached_export(model: nn.Module, settings: ExportSettings, root: Optional[Path] = None,
+def cached_export(model: nn.Module, settings: NetworkSettings, root: Optional[Path] = None,
                   weights_sha256: Optional[str] = None,
                   rejected: Optional[str] = None) -> CachedExport:
     """Return the ONNX model for these weights and settings, exported unless cached intact.
@@ -292,7 +295,7 @@ def _fsync(path: Path) -> None:
         os.close(fd)
 
 
-def compare_with_torch(model: nn.Module, onnx_path, settings: ExportSettings, left, right):
+def compare_with_torch(model: nn.Module, onnx_path, settings: NetworkSettings, left, right):
     """Run the ONNX model with ONNX Runtime (CPU) and torch on one pair; return |Δ| stats."""
     import onnxruntime
 

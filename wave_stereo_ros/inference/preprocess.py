@@ -37,7 +37,7 @@ def _as_rgb(image, side: str, color_order: str) -> np.ndarray:
     if image.ndim == 2:
         image = np.repeat(image[:, :, None], 3, axis=2)
     elif image.ndim != 3 or image.shape[2] != 3:
-        raise ValueError(f"{side} image has shape {image.shape}; expected H×W×3 colour or "
+        raise ValueError(f"{side} image has shape {image.shape}; expected H×W×3 color or "
                          f"H×W mono (drop alpha channels first)")
     if min(image.shape[:2]) < MIN_SIDE:
         raise ValueError(f"{side} image is {image.shape[0]}×{image.shape[1]}; both sides must "

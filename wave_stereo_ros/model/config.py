@@ -7,7 +7,7 @@ from typing import Any, Dict, Mapping, Tuple
 
 import yaml
 
-UPSAMPLE_MODES = ("standard", "consistency_guided")
+from ..settings import DEFAULTS, check
 
 
 @dataclass
@@ -22,7 +22,8 @@ class WaveStereoConfig:
     (PGCP period K, 0 turns PGCP off), ``context_upsample_mode`` and
     ``context_upsample_sigma``. The first three are only the defaults of
     ``WaveStereo.forward``'s per-call arguments (kept here so configs round-trip with the
-    release). Everything else changes the state_dict.
+    release), and so default to the engine's (:mod:`wave_stereo_ros.settings`), which are
+    the release's. Everything else changes the state_dict.
     ``valid_iters`` is the release's VALID_ITERS (4), recorded so configs round-trip with
     the release; this package evaluates with ``inference_iters`` (the paper's 8).
 
@@ -55,13 +56,13 @@ class WaveStereoConfig:
     tf_heads: int = 4
     tf_mlp_ratio: int = 3
     tf_dropout: float = 0.0
-    tf_refine_every: int = 3
+    tf_refine_every: int = DEFAULTS["pgcp_every"]
     tf_dpt_levels: int = 2
-    context_upsample_mode: str = "consistency_guided"
+    context_upsample_mode: str = DEFAULTS["upsample_mode"]
     context_upsample_sigma: float = 2.0
     train_iters: int = 12
     valid_iters: int = 4
-    inference_iters: int = 8
+    inference_iters: int = DEFAULTS["iterations"]
 
     def __post_init__(self):
         """Normalise YAML lists to tuples and reject values the network cannot build."""
@@ -122,19 +123,28 @@ class WaveStereoConfig:
         Path(path).write_text(yaml.safe_dump(self.to_dict(), sort_keys=False))
 
 
+def _check_integer(name: str, value) -> None:
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise ValueError(f"{name} must be an integer, got {value!r}")
+
+
 def validate_iterations(iterations: int, name: str = "iterations") -> None:
-    """Check a GRU iteration count (an integer >= 1); shared by config, model and engine."""
-    if (isinstance(iterations, bool) or not isinstance(iterations, numbers.Integral)
-            or iterations < 1):
-        raise ValueError(f"{name} must be an integer >= 1, got {iterations!r}")
+    """Check a GRU iteration count; shared by config, model, export and engine.
+
+    An integer within the iterations setting's limits (wave_stereo_ros.settings: 1..32).
+    """
+    _check_integer(name, iterations)
+    check("iterations", iterations, name)
 
 
 def validate_runtime(refine_every: int, upsample_mode: str, sigma: float) -> None:
-    """Check the knobs that may change between frames; shared by config and engine."""
-    if (isinstance(refine_every, bool) or not isinstance(refine_every, numbers.Integral)
-            or refine_every < 0):
-        raise ValueError(f"PGCP period must be an integer >= 0 (0 = off), got {refine_every}")
-    if upsample_mode not in UPSAMPLE_MODES:
-        raise ValueError(f"upsample mode must be one of {UPSAMPLE_MODES}, got {upsample_mode!r}")
+    """Check the knobs that may change between frames; shared by config, model and engine.
+
+    The PGCP period and the upsample mode are checked against their settings' limits and
+    choices (pgcp_every, 0 = off; upsample_mode).
+    """
+    _check_integer("PGCP period", refine_every)
+    check("pgcp_every", refine_every, "PGCP period")
+    check("upsample_mode", upsample_mode, "upsample mode")
     if not sigma > 0:
         raise ValueError(f"context_upsample_sigma must be > 0, got {sigma}")

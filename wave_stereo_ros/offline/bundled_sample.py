@@ -8,7 +8,10 @@ import json
 import sys
 from pathlib import Path
 
-from ..settings import DEFAULTS, ENGINE, add_arguments, chosen
+from ..settings import DEFAULTS, ENGINE, SETTINGS, add_arguments, argument_type, chosen
+
+_OWN = ("iterations",)
+"""Engine settings this group words itself: several iteration counts, one row each."""
 
 
 def add_sample_arguments(parser) -> None:
@@ -18,11 +21,10 @@ def add_sample_arguments(parser) -> None:
         "side on the bundled Motorcycle pair (500x741, every pixel with ground truth, holes "
         "scored as disparity 0) instead of a results bag")
     sample.add_argument("--bundled-sample", action="store_true")
-    sample.add_argument("--weights", default=None,
-                        help="checkpoint to score (default: the bundled default weights)")
-    sample.add_argument("--iterations", type=int, nargs="+", default=[DEFAULTS["iterations"]],
+    sample.add_argument("--iterations", type=argument_type(SETTINGS["iterations"]), nargs="+",
+                        default=[DEFAULTS["iterations"]],
                         help="GRU iterations at inference (several: one row each)")
-    add_arguments(sample, ENGINE, skip=("iterations",))
+    add_arguments(sample, ENGINE, skip=_OWN)  # --weights: the checkpoint to score
     sample.add_argument("--json", type=Path, default=None, help="also write the scores here")
 
 
@@ -32,7 +34,7 @@ def compare_on_bundled_sample(args) -> int:
 
     try:
         scores = compare(args.weights, args.iterations,
-                         **chosen(args, ENGINE, skip=("iterations",)))
+                         **chosen(args, ENGINE, skip=_OWN + ("weights",)))
     except (ValueError, RuntimeError) as error:
         print(f"evaluate: {error}", file=sys.stderr)
         return 1

@@ -24,15 +24,16 @@ from ..pipeline.camera_model import StereoCamera
 from ..pipeline.image_codec import COMPRESSED_CODECS, compressed_image_message, image_message
 from ..pipeline.outputs import DisparityRange, disparity_image, header
 from ..pipeline.typestore import CAMERA_INFO, message_class
+from ..settings import TOPICS, absolute_topic
 from .datasets import FORMATS, DatasetError, StereoSample, find_scenes
 
-LEFT_IMAGE = "/stereo/left/image_rect"
-RIGHT_IMAGE = "/stereo/right/image_rect"
-LEFT_INFO = "/stereo/left/camera_info"
-RIGHT_INFO = "/stereo/right/camera_info"
-GT_DISPARITY = "/stereo/gt/disparity"
-GT_NONOCC = "/stereo/gt/nonocc"
-GT_SCENE = "/stereo/gt/scene"
+LEFT_IMAGE, RIGHT_IMAGE, LEFT_INFO, RIGHT_INFO = (absolute_topic(name)
+                                                  for name in TOPICS.inputs)
+"""The node's inputs under the default namespace (settings.NAMESPACE)."""
+GT_DISPARITY = absolute_topic("gt/disparity")
+GT_NONOCC = absolute_topic("gt/nonocc")
+GT_SCENE = absolute_topic("gt/scene")
+"""The ground truth, beside the inputs; evaluate reads these names from here."""
 LEFT_FRAME = "stereo_left_optical_frame"
 RIGHT_FRAME = "stereo_right_optical_frame"
 DEFAULT_START_S = 1_700_000_000

@@ -42,7 +42,7 @@ from tqdm import tqdm
 from ..pipeline.bagio import (
     TRUNCATED_INPUT_STATUS,
     BagError,
-    deserialize,
+    decode_recorded,
     open_reader,
     read_messages,
     topic_connections,
@@ -50,14 +50,15 @@ from ..pipeline.bagio import (
 )
 from ..pipeline.sync import stamp_nanoseconds
 from ..pipeline.typestore import DISPARITY_IMAGE, IMAGE
+from ..settings import TOPICS, absolute_topic
 from .bundled_sample import add_sample_arguments, compare_on_bundled_sample
-from .dataset_to_bag import GT_DISPARITY, GT_NONOCC, GT_SCENE, LEFT_INFO, RIGHT_INFO
+from .dataset_to_bag import GT_DISPARITY, GT_NONOCC, GT_SCENE
 from .datasets import FORMATS, DatasetError, find_scenes
 from .metrics import ErrorCounts, error_counts, total
 from .visualize import (
     ERROR_SCALE_PX,
-    colourise_disparity,
-    colourise_error,
+    colorize_disparity,
+    colorize_error,
     plot_per_frame,
     write_figure,
 )
@@ -115,13 +116,13 @@ class _Pending:
 class EvaluationOptions:
     """Where to find predictions and ground truth, and what to write."""
 
-    disparity_topic: str = "/stereo/disparity"
+    disparity_topic: str = absolute_topic(TOPICS.disparity)
     gt_topic: Optional[str] = None
     gt_bag: Optional[str] = None
     gt_dir: Optional[str] = None
     format: Optional[str] = None
-    left_info_topic: str = LEFT_INFO
-    right_info_topic: str = RIGHT_INFO
+    left_info_topic: str = absolute_topic(TOPICS.left_info)
+    right_info_topic: str = absolute_topic(TOPICS.right_info)
     scene_topic: str = GT_SCENE
     nonocc_topic: str = GT_NONOCC
     cx_offset: Optional[float] = None
@@ -152,10 +153,10 @@ class _Evaluator:
         """Take one message of any relevant topic, then close frames the stream has passed."""
         options = self.options
         if topic == options.scene_topic:
-            self.scenes[log_time] = deserialize(raw, msgtype, topic).data
+            self.scenes[log_time] = decode_recorded(raw, msgtype, topic).data
             self._part(log_time, "scene", True, log_time)
         else:
-            message = deserialize(raw, msgtype, topic)
+            message = decode_recorded(raw, msgtype, topic)
             stamp = stamp_nanoseconds(message)
             if topic == options.disparity_topic:
                 self._part(stamp, "prediction", published_disparity(message, topic), log_time)
@@ -271,11 +272,11 @@ class _Evaluator:
         scores = (f"EPE {m['epe']:.2f} px, bad-1 {m['bad1']:.1f} %, bad-3 {m['bad3']:.1f} %, "
                   f"D1 {m['d1']:.1f} %, density {m['density']:.1f} %")
         with _written(self.output / f"{stem}_disparity.png") as path:
-            write_figure(path, colourise_disparity(prediction, low, high), "turbo", low, high,
+            write_figure(path, colorize_disparity(prediction, low, high), "turbo", low, high,
                          "disparity (px)",
                          f"{label}: predicted disparity (black = invalid)\n{scores}")
         with _written(self.output / f"{stem}_error.png") as path:
-            write_figure(path, colourise_error(np.abs(prediction - gt), evaluated), "inferno",
+            write_figure(path, colorize_error(np.abs(prediction - gt), evaluated), "inferno",
                          0.0, ERROR_SCALE_PX, "|error| (px)",
                          f"{label}: |prediction - ground truth| (white = hole, black = not "
                          f"scored)\n{scores}")

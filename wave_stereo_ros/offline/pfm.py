@@ -1,6 +1,6 @@
 """Portable Float Map (PFM) read and write, the format of Middlebury, ETH3D and SceneFlow GT.
 
-A PFM file is a text header (``Pf`` grey or ``PF`` colour, ``width height``, then a scale
+A PFM file is a text header (``Pf`` grey or ``PF`` color, ``width height``, then a scale
 whose sign gives the byte order: negative = little endian) followed by raw float32 rows
 stored **bottom-up**. The readers here return top-down arrays, as images are indexed.
 """

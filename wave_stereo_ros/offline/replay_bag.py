@@ -1,7 +1,7 @@
 """``replay_bag INPUT_BAG OUTPUT_BAG``: run recorded stereo through the node's pipeline, offline.
 
 Every pair is processed whatever the engine's speed (there is no live-rate dropping here):
-inputs are read in log-time order and paired by the node's synchroniser
+inputs are read in log-time order and paired by the node's synchronizer
 (:mod:`wave_stereo_ros.pipeline.sync`, exact or approximate), each set is decoded, inferred and
 turned into the node's messages by :mod:`wave_stereo_ros.pipeline.outputs`, and the CDR is
 written with the input's header and the input's log time. Input topics (all of them, ground
@@ -32,7 +32,7 @@ from ..pipeline.bagio import (
     TRUNCATED_INPUT_STATUS,
     BagError,
     BagWriter,
-    deserialize,
+    decode_recorded,
     image_topic,
     open_reader,
     read_messages,
@@ -43,47 +43,48 @@ from ..pipeline.errors import INFERENCE, MESSAGE, InputError
 from ..pipeline.stereo_set import OutputSettings, decode_stereo_set, emit_frame_outputs
 from ..pipeline.sync import StampGate, StampSynchronizer
 from ..pipeline.typestore import CAMERA_INFO, COMPRESSED_IMAGE, IMAGE
-from ..settings import DEFAULTS, ENGINE, OUTPUT, SYNC, add_arguments, chosen
+from ..settings import (
+    DEFAULTS,
+    ENGINE,
+    NAMESPACE,
+    OUTPUT,
+    SYNC,
+    TOPICS,
+    absolute_topic,
+    add_arguments,
+    chosen,
+)
 
-NODE_NAME = "stereo_node"
+DEFAULT_OUTPUT = OutputSettings(depth=True, confidence=True)
+"""What a replay writes unless told otherwise: the node's outputs but disparity/color."""
 
 
 @dataclass
 class ReplayOptions:
     """What to read, how to pair, and what to write; defaults are the node's."""
 
-    left_topic: str = "/stereo/left/image_rect"
-    right_topic: str = "/stereo/right/image_rect"
-    left_info_topic: str = "/stereo/left/camera_info"
-    right_info_topic: str = "/stereo/right/camera_info"
-    namespace: str = "/stereo"
-    approximate: bool = False
+    left_topic: str = absolute_topic(TOPICS.left_image)
+    right_topic: str = absolute_topic(TOPICS.right_image)
+    left_info_topic: str = absolute_topic(TOPICS.left_info)
+    right_info_topic: str = absolute_topic(TOPICS.right_info)
+    namespace: str = NAMESPACE
+    approximate: bool = DEFAULTS["approximate_sync"]
     slop: float = DEFAULTS["slop"]
     queue_size: int = DEFAULTS["queue_size"]
     future_stamp_tolerance: float = DEFAULTS["future_stamp_tolerance"]
     copy_inputs: bool = True
     storage: str = DEFAULT_STORAGE
-    max_disparity: float = DEFAULTS["max_disparity"]
-    confidence_threshold: float = DEFAULTS["confidence_threshold"]
-    point_cloud: bool = True
-    point_cloud_color: bool = True
-    min_depth: float = DEFAULTS["point_cloud.min_depth"]
-    max_depth: float = DEFAULTS["point_cloud.max_depth"]
-    decimation: int = DEFAULTS["point_cloud.decimation"]
-    depth: bool = True
-    depth_encoding: str = DEFAULTS["depth.encoding"]
-    confidence: bool = True
-    color: bool = False
+    output: OutputSettings = DEFAULT_OUTPUT
     progress: Optional[bool] = None
     """Progress bar: None shows it on a terminal only."""
 
     def input_topics(self) -> List[str]:
-        """Return the four synchronised inputs in the synchroniser's order."""
+        """Return the four synchronized inputs in the synchronizer's order."""
         return [self.left_topic, self.right_topic, self.left_info_topic, self.right_info_topic]
 
     def output_topic(self, name: str) -> str:
         """Where the node (``<namespace>/stereo_node``) would publish output ``name``."""
-        return f"{self.namespace.rstrip('/')}/{name}"
+        return absolute_topic(name, self.namespace)
 
 
 @dataclass
@@ -238,14 +239,6 @@ class _Replayer:
             4, lambda *messages: self.ready.append(messages), options.queue_size,
             options.slop if options.approximate else None)
         self.gate = StampGate(options.future_stamp_tolerance)
-        self.output_settings = OutputSettings(
-            max_disparity=options.max_disparity,
-            confidence_threshold=options.confidence_threshold,
-            point_cloud=options.point_cloud, point_cloud_color=options.point_cloud_color,
-            min_depth=options.min_depth, max_depth=options.max_depth,
-            decimation=options.decimation, depth=options.depth,
-            depth_encoding=options.depth_encoding, color=options.color,
-            confidence=options.confidence)
 
     def add(self, index: int, topic: str, message, log_time: int) -> None:
         """Feed one input message; process every set it completes.
@@ -291,18 +284,15 @@ class _Replayer:
                       decode_ms):
         """Build the node's messages for one inferred pair and write them at ``log_time``."""
         emit_frame_outputs(
-            lambda name, message: bag.write(self.options.output_topic(
-                f"{NODE_NAME}/{name}" if name == "inference_info" else name), log_time, message),
-            header, result, left, left_info, camera, self.output_settings, started=started,
+            lambda name, message: bag.write(self.options.output_topic(name), log_time, message),
+            header, result, left, left_info, camera, self.options.output, started=started,
             decode_ms=decode_ms, dropped_frames=0)
         self.summary.processed += 1
         self.summary.latencies_ms.append((time.perf_counter() - started) * 1e3)
 
 
 def _output_topics(options: ReplayOptions) -> set:
-    return {options.output_topic(name) for name in (
-        "disparity", "depth", "depth/camera_info", "points2", "disparity/color", "confidence",
-        f"{NODE_NAME}/inference_info")}
+    return {options.output_topic(name) for name in TOPICS.outputs}
 
 
 def _stream(reader, connections, index_of, copied, replayer, writer, summary, options) -> None:
@@ -318,7 +308,7 @@ def _stream(reader, connections, index_of, copied, replayer, writer, summary, op
         if index is not None:
             summary.messages_read[connection.topic] += 1
             try:
-                message = deserialize(raw, connection.msgtype, connection.topic)
+                message = decode_recorded(raw, connection.msgtype, connection.topic)
             except BagError as error:
                 summary.count(summary.rejected, MESSAGE, str(error))
                 continue
@@ -388,7 +378,6 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("input_bag", help="rosbag2 folder with rectified pairs and camera_infos")
     parser.add_argument("output_bag", help="new rosbag2 folder for the results")
     engine = parser.add_argument_group("engine")
-    engine.add_argument("--weights", default="", help="checkpoint; empty = bundled default")
     add_arguments(engine, ENGINE)
     engine.add_argument("--allow-random-weights", action="store_true",
                         help="run untrained weights when none exist (numbers are meaningless)")
@@ -422,25 +411,23 @@ def options_from_args(args) -> ReplayOptions:
     if not args.min_depth < args.max_depth:
         raise ValueError(f"--min-depth ({args.min_depth}) must be below --max-depth "
                          f"({args.max_depth})")
+    output = OutputSettings.from_settings(
+        chosen(args, OUTPUT), max_disparity=float(args.max_disparity),
+        point_cloud=args.point_cloud, point_cloud_color=args.point_cloud_color,
+        depth=args.depth, color=args.color, confidence=args.confidence)
     return ReplayOptions(
         left_topic=args.left_topic, right_topic=args.right_topic,
         left_info_topic=args.left_info_topic, right_info_topic=args.right_info_topic,
         namespace=args.namespace, approximate=args.approximate, slop=args.slop,
         queue_size=args.queue_size, future_stamp_tolerance=args.future_stamp_tolerance,
-        copy_inputs=args.copy_inputs, storage=args.storage,
-        max_disparity=float(args.max_disparity),
-        confidence_threshold=args.confidence_threshold, point_cloud=args.point_cloud,
-        point_cloud_color=args.point_cloud_color, min_depth=args.min_depth,
-        max_depth=args.max_depth, decimation=args.decimation, depth=args.depth,
-        depth_encoding=args.depth_encoding, confidence=args.confidence, color=args.color)
+        copy_inputs=args.copy_inputs, storage=args.storage, output=output)
 
 
 def build_engine(args):
     """Build the real StereoEngine (imported here so --help never loads torch)."""
     from ..inference import StereoEngine
 
-    return StereoEngine(weights=args.weights, allow_random_weights=args.allow_random_weights,
-                        **chosen(args, ENGINE))
+    return StereoEngine(allow_random_weights=args.allow_random_weights, **chosen(args, ENGINE))
 
 
 def main(argv=None) -> int:

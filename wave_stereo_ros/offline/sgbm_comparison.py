@@ -15,6 +15,7 @@ import cv2
 import numpy as np
 
 from ..inference import StereoEngine
+from ..settings import DEFAULTS
 from .metrics import error_counts
 from .sample import load_motorcycle
 
@@ -43,8 +44,9 @@ def score_with_holes_as_zero(disparity: np.ndarray, ground_truth: np.ndarray) ->
             "epe": metrics["epe"], "density": density, "pixels": metrics["pixels"]}
 
 
-def compare(weights=None, iterations: Sequence[int] = (8,), **engine_settings) -> Dict:
-    """Score the network (``weights``; None = bundled default) and SGBM on Motorcycle.
+def compare(weights: str = DEFAULTS["weights"],
+            iterations: Sequence[int] = (DEFAULTS["iterations"],), **engine_settings) -> Dict:
+    """Score the network (``weights``; empty = bundled default) and SGBM on Motorcycle.
 
     ``wave_stereo`` holds one row per entry of ``iterations`` (GRU iterations at inference);
     ``engine_settings`` (device, backend, network_scale, ...) go to the StereoEngine.

@@ -1,4 +1,4 @@
-"""PNG pictures for evaluation: colourised disparity, error maps and the per-frame error plot."""
+"""PNG pictures for evaluation: colorized disparity, error maps and the per-frame error plot."""
 
 from pathlib import Path
 from typing import Sequence
@@ -9,17 +9,17 @@ import numpy as np
 from ..pipeline.outputs import DisparityRange, color_image, header
 
 ERROR_SCALE_PX = 4.0
-"""Errors of this size and above get the hottest colour; holes are drawn white."""
+"""Errors of this size and above get the hottest color; holes are drawn white."""
 
 
-def colourise_disparity(disparity: np.ndarray, low: float, high: float) -> np.ndarray:
-    """Return H×W×3 RGB of raw disparity with the node's turbo colour map (invalid black)."""
+def colorize_disparity(disparity: np.ndarray, low: float, high: float) -> np.ndarray:
+    """Return H×W×3 RGB of raw disparity with the node's turbo color map (invalid black)."""
     message = color_image(header(0, 0, ""), disparity,
                           DisparityRange(float(low), float(max(high, low + 1e-3))))
     return np.asarray(message.data).reshape(message.height, message.width, 3)
 
 
-def colourise_error(error: np.ndarray, evaluated: np.ndarray) -> np.ndarray:
+def colorize_error(error: np.ndarray, evaluated: np.ndarray) -> np.ndarray:
     """Return H×W×3 RGB of |error| (inferno, 0..ERROR_SCALE_PX); holes white, unscored black."""
     scaled = np.clip(np.nan_to_num(error, nan=0.0) * (255.0 / ERROR_SCALE_PX), 0, 255)
     rgb = cv2.applyColorMap(scaled.astype(np.uint8), cv2.COLORMAP_INFERNO)[..., ::-1].copy()
@@ -37,11 +37,11 @@ def _pyplot():
     return pyplot
 
 
-def write_figure(path: Path, rgb: np.ndarray, colour_map: str, low: float, high: float,
+def write_figure(path: Path, rgb: np.ndarray, color_map: str, low: float, high: float,
                  unit: str, title: str) -> None:
-    """Write a colourised map as PNG with a colour bar in ``unit`` and ``title`` above it.
+    """Write a colorized map as PNG with a color bar in ``unit`` and ``title`` above it.
 
-    ``colour_map`` is matplotlib's name of the map ``rgb`` was drawn with ("turbo" for
+    ``color_map`` is matplotlib's name of the map ``rgb`` was drawn with ("turbo" for
     disparity, "inferno" for error: OpenCV's maps of the same names), so the bar reads true.
     """
     pyplot = _pyplot()
@@ -53,7 +53,7 @@ def write_figure(path: Path, rgb: np.ndarray, colour_map: str, low: float, high:
         axis.imshow(rgb, interpolation="nearest")
         axis.set_axis_off()
         axis.set_title(title, fontsize=8)
-        bar = figure.colorbar(cm.ScalarMappable(colors.Normalize(low, high), colour_map),
+        bar = figure.colorbar(cm.ScalarMappable(colors.Normalize(low, high), color_map),
                               ax=axis, fraction=0.04, pad=0.02)
         bar.set_label(unit)
         figure.savefig(path, dpi=100, bbox_inches="tight")

@@ -106,7 +106,7 @@ def topic_connections(reader: Reader, topic: str, typenames: Iterable[str]) -> l
     return found
 
 
-def deserialize(raw, typename: str, topic: str):
+def decode_recorded(raw, typename: str, topic: str):
     """Decode one CDR message, turning a malformed payload into a BagError."""
     try:
         return typestore.deserialize(raw, typename)

@@ -1,4 +1,8 @@
-"""The one exception type for bad sensor input, and the kinds of reason a frame is skipped for."""
+"""The kinds of reason a stereo set is skipped for, and the exception for bad sensor input.
+
+Most kinds are input problems, carried by :class:`InputError`; the last two are failures of
+the engine or of the output stage, which the node and replay count beside them.
+"""
 
 ENCODING = 'encoding'
 """An image encoding the pipeline cannot read, or left and right in different ones."""
@@ -19,6 +23,9 @@ INFERENCE = 'inference'
 OUTPUT = 'output'
 """Not an input problem: the engine's result or the output messages could not be built."""
 
+INPUT_KINDS = (ENCODING, IMAGE_LAYOUT, PAYLOAD, IMAGE_SIZE, CALIBRATION, STAMP, MESSAGE)
+"""The kinds an InputError may carry."""
+
 
 class InputError(ValueError):
     """A message the pipeline cannot use; the text names the problem and the fix.
@@ -30,5 +37,7 @@ class InputError(ValueError):
     """
 
     def __init__(self, message: str, kind: str):
+        if kind not in INPUT_KINDS:
+            raise ValueError(f"{kind!r} is not a kind of input problem: {', '.join(INPUT_KINDS)}")
         super().__init__(message)
         self.kind = kind

@@ -30,7 +30,7 @@ _LAYOUTS = {
 SUPPORTED_ENCODINGS = tuple(_LAYOUTS)
 COMPRESSED_CODECS = ('jpeg', 'png')
 _COMPRESSED_CHANNEL_ORDERS = {'bgr8': True, 'bgra8': True, 'rgb8': False, 'rgba8': False}
-"""Colour encodings after "compressed": True when the codec stored the channels as BGR."""
+"""Color encodings after "compressed": True when the codec stored the channels as BGR."""
 
 
 def parse_compressed_format(text: str):
@@ -78,7 +78,7 @@ def decode_image(msg, name: str = 'image') -> np.ndarray:
 
     Row padding (`step`) and byte order are honoured. 16-bit mono is mapped onto 8 bits by
     value/257 (full range), and mono is replicated to three channels because the network
-    and the coloured point cloud both take RGB. OpenCV's 8UC3/8UC4 are read as BGR(A),
+    and the colored point cloud both take RGB. OpenCV's 8UC3/8UC4 are read as BGR(A),
     its native order. `name` ("left", "right") only labels the error message.
     """
     if hasattr(msg, 'format'):

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from ..settings import check
 from .camera_model import StereoCamera
 from .image_codec import image_message
 from .masks import fill_where, in_range
@@ -74,22 +75,22 @@ def _turbo_rgb_with_black_top():
     """Turbo as a 256-entry RGB table for cv2.applyColorMap, its last entry black for invalid."""
     table = cv2.applyColorMap(np.arange(256, dtype=np.uint8)[:, None],
                               cv2.COLORMAP_TURBO)[..., ::-1].copy()
-    table[INVALID_COLOUR_INDEX] = 0
+    table[INVALID_COLOR_INDEX] = 0
     return table
 
 
-INVALID_COLOUR_INDEX = 255
+INVALID_COLOR_INDEX = 255
 """Valid disparities map to turbo's entries 0..254; this one is black."""
-_COLOUR_TABLE = _turbo_rgb_with_black_top()
+_COLOR_TABLE = _turbo_rgb_with_black_top()
 
 
 class FramePlanes:
-    """The pixels of one frame's disparity, depth, colour and cloud, built band by band.
+    """The pixels of one frame's disparity, depth, color and cloud, built band by band.
 
     :meth:`build` works through the frame in bands of rows (pipeline/row_bands.py). For each
     band it subtracts the cx offset from the raw disparity once, giving d', makes one range
     test of d' (the validity mask) and fills the invalid pixels; then, while the band is in
-    the core's cache, it computes the band's depth from that d' and mask and its colour from
+    the core's cache, it computes the band's depth from that d' and mask and its color from
     d'. So every output shares one read of the disparity, one subtraction and one range
     test (why: docs/performance.md). It also copies the band of the engine's confidence,
     given one, so that it too is framed in place. Given a pool, it builds the bands on two
@@ -99,10 +100,10 @@ class FramePlanes:
     The planes share one validity. A pixel is valid where its raw disparity lies in the
     search range; its depth and cloud point also need d' > 0 and a depth within
     [min_depth, max_depth], and are NaN otherwise. In the DisparityImage an invalid pixel is
-    min_disparity − 1, below the valid range, as the message definition asks; in the colour
+    min_disparity − 1, below the valid range, as the message definition asks; in the color
     image (turbo, near = warm) it is black.
 
-    Without a `camera` only the disparity's validity and colour are built, with no cx offset
+    Without a `camera` only the disparity's validity and color are built, with no cx offset
     (raw disparity, as evaluation pictures want); depth and cloud need one.
     The planes lie where serialized_view() frames them in place (typestore.payload_array).
     """
@@ -120,7 +121,7 @@ class FramePlanes:
         self._cx_offset = np.float32(cx_offset)
         self.min_disparity = search_range.minimum - cx_offset
         self.max_disparity = search_range.maximum - cx_offset
-        self._colour_scale = (INVALID_COLOUR_INDEX - 1) / max(
+        self._color_scale = (INVALID_COLOR_INDEX - 1) / max(
             search_range.maximum - search_range.minimum, 1e-6)
         self._depth_limits = (min_depth, max_depth)
         shape = disparity.shape
@@ -144,7 +145,7 @@ class FramePlanes:
         return row_bands(self._raw.shape[0], self._raw.shape[1] * 4)
 
     def build(self, pool: Executor | None = None) -> None:
-        """Build the disparity, depth, colour and confidence planes; with a `pool`, on two threads.
+        """Build the disparity, depth, color and confidence planes; with a `pool`, on two threads.
 
         The pool's thread builds every other band while this one builds the rest.
         """
@@ -169,11 +170,11 @@ class FramePlanes:
                                                  out=self.depth[band], valid=valid)
             if self.color is not None:
                 # Rounds and saturates to uint8 (valid d' >= min_disparity, so the absolute
-                # value is moot); OR with 255 makes invalid pixels INVALID_COLOUR_INDEX.
-                index = cv2.convertScaleAbs(image, alpha=self._colour_scale,
-                                            beta=-self.min_disparity * self._colour_scale)
+                # value is moot); OR with 255 makes invalid pixels INVALID_COLOR_INDEX.
+                index = cv2.convertScaleAbs(image, alpha=self._color_scale,
+                                            beta=-self.min_disparity * self._color_scale)
                 cv2.bitwise_or(index, invalid, dst=index)
-                cv2.applyColorMap(index, _COLOUR_TABLE, dst=self.color[band])
+                cv2.applyColorMap(index, _COLOR_TABLE, dst=self.color[band])
             if self.confidence is not None:
                 np.copyto(self.confidence[band], self._engine_confidence[band])
 
@@ -213,7 +214,7 @@ class FramePlanes:
 
         x right, y down, z forward, in metres if the baseline is; invalid points are NaN, so
         is_dense is false. With `rgb` (the left H×W×3 uint8 image) each point has a packed
-        float32 0x00RRGGBB colour.
+        float32 0x00RRGGBB color.
         """
         rows, cols, channels = self.cloud.shape
         point_step = 4 * channels
@@ -223,7 +224,7 @@ class FramePlanes:
             data=self.cloud.reshape(-1).view(np.uint8), is_dense=False)
 
     def color_message(self, msg_header):
-        """Return the colourised disparity as an rgb8 image for rqt/rviz."""
+        """Return the colorized disparity as an rgb8 image for rqt/rviz."""
         return image_message(msg_header, self.color, 'rgb8')
 
     def confidence_message(self, msg_header):
@@ -240,7 +241,7 @@ def disparity_image(msg_header, disparity: np.ndarray, camera: StereoCamera,
 
 
 def color_image(msg_header, disparity: np.ndarray, search_range: DisparityRange):
-    """Colourise raw disparity alone (turbo, near = warm) as rgb8; invalid is black."""
+    """Colorize raw disparity alone (turbo, near = warm) as rgb8; invalid is black."""
     planes = FramePlanes(disparity, search_range, color=True)
     planes.build()
     return planes.color_message(msg_header)
@@ -263,18 +264,13 @@ def inference_info(msg_header, result, *, decode_ms: float, point_cloud_ms: floa
         dropped_frames=int(dropped_frames))
 
 
-DEPTH_ENCODINGS = ('32FC1', '16UC1')
-"""REP 118 depth images: metres as float with NaN invalid, or millimetres with 0 invalid."""
-
-
 def depth_image(msg_header, depth: np.ndarray, encoding: str):
     """Build a REP 118 depth image (left camera, input size) from a FramePlanes' ``depth``.
 
     Invalid pixels (NaN) stay NaN in 32FC1 (metres, if the baseline is) and are 0 in 16UC1
     (millimetres, where depths beyond 65.535 m are invalid too).
     """
-    if encoding not in DEPTH_ENCODINGS:
-        raise ValueError(f'depth encoding must be one of {DEPTH_ENCODINGS}, got {encoding!r}')
+    check('depth.encoding', encoding)  # one of settings.DEPTH_ENCODINGS
     if encoding == '32FC1':
         return image_message(msg_header, depth, '32FC1')
     with np.errstate(invalid='ignore'):

@@ -8,7 +8,7 @@
   peak.
 - **OpenCV runs each call on the calling thread.** The node's output thread works beside the
   inference thread and the DDS threads; OpenCV's own worker pool then waits for cores the
-  others hold, and the disparity colour map took about three times as long with it
+  others hold, and the disparity color map took about three times as long with it
   (docs/performance.md).
 - **The collector leaves the start-up objects alone.** With torch and a model loaded, a
   process holds about 400,000 objects that live as long as it does, and each full

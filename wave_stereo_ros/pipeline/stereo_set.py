@@ -1,13 +1,14 @@
-"""One synchronised stereo set (two images, two camera_infos) into engine inputs and back."""
+"""One synchronized stereo set (two images, two camera_infos) into engine inputs and back."""
 
 import threading
 import time
 from concurrent.futures import Executor
-from dataclasses import dataclass
-from typing import Callable, Optional
+from dataclasses import dataclass, field, fields
+from typing import Any, Callable, Mapping, Optional
 
 import numpy as np
 
+from ..settings import DEFAULTS, TOPICS
 from . import outputs
 from .camera_model import StereoCamera
 from .errors import ENCODING, IMAGE_SIZE, InputError
@@ -41,21 +42,42 @@ def thresholded_disparity(result, confidence_threshold: float) -> np.ndarray:
                     np.float32(np.nan))
 
 
+def _setting(name: str):
+    """Declare a field that is setting ``name``: its default is the setting's."""
+    return field(default=DEFAULTS[name], metadata={'setting': name})
+
+
 @dataclass(frozen=True)
 class OutputSettings:
-    """Which messages one frame produces, and how: the node's parameters or replay's options."""
+    """Which messages one frame produces, and how: the node's parameters or replay's options.
 
-    max_disparity: float
-    confidence_threshold: float = 0.0
-    point_cloud: bool = True
-    point_cloud_color: bool = True
-    min_depth: float = 0.0
-    max_depth: float = float('inf')
-    decimation: int = 1
+    The fields named after a setting default to it (wave_stereo_ros.settings); ``depth``,
+    ``color`` and ``confidence`` say whether to build those messages at all (the node: while
+    they have subscribers).
+    """
+
+    max_disparity: float = _setting('max_disparity')
+    confidence_threshold: float = _setting('confidence_threshold')
+    point_cloud: bool = _setting('publish_point_cloud')
+    point_cloud_color: bool = _setting('point_cloud.use_color')
+    min_depth: float = _setting('point_cloud.min_depth')
+    max_depth: float = _setting('point_cloud.max_depth')
+    decimation: int = _setting('point_cloud.decimation')
     depth: bool = False
-    depth_encoding: str = '32FC1'
+    depth_encoding: str = _setting('depth.encoding')
     color: bool = False
     confidence: bool = False
+
+    @classmethod
+    def from_settings(cls, values: Mapping[str, Any], **others) -> 'OutputSettings':
+        """Build from values keyed by setting name (the node's parameters, a tool's flags).
+
+        Settings missing from ``values`` keep their defaults; ``others`` are fields by their
+        own names, and win over ``values``.
+        """
+        named = {f.name: values[f.metadata['setting']] for f in fields(cls)
+                 if f.metadata.get('setting') in values}
+        return cls(**{**named, **others})
 
 
 def emit_frame_outputs(emit: Callable[[str, object], None], msg_header, result, left_rgb,
@@ -64,16 +86,16 @@ def emit_frame_outputs(emit: Callable[[str, object], None], msg_header, result, 
                        pool: Optional[Executor] = None) -> None:
     """Build one inferred frame's messages and hand each to ``emit(name, message)`` at once.
 
-    Names are the node's relative topics: 'disparity', 'depth', 'depth/camera_info' (a copy
-    of ``left_info``), 'points2', 'disparity/color', 'confidence' and 'inference_info'. The
-    disparity goes before the point cloud, so its consumers need not wait for it;
-    inference_info goes last, because it reports the total time since ``started`` (a
-    time.perf_counter() value).
+    Names are the node's relative topics (settings.TOPICS): 'disparity', 'depth',
+    'depth/camera_info' (a copy of ``left_info``), 'points2', 'disparity/color', 'confidence'
+    and 'inference_info'. The disparity goes before the point cloud, so its consumers need
+    not wait for it; inference_info goes last, because it reports the total time since
+    ``started`` (a time.perf_counter() value).
 
     With a ``pool`` (``emit`` must then be thread-safe), its thread builds every other band
-    of the disparity, depth and colour planes (outputs.FramePlanes) while this one builds
+    of the disparity, depth and color planes (outputs.FramePlanes) while this one builds
     the rest; then it builds and emits the cloud while this thread emits the disparity,
-    depth, colour and confidence images. NumPy, OpenCV and the node's publishing release
+    depth, color and confidence images. NumPy, OpenCV and the node's publishing release
     the interpreter lock, so the halves run on two cores. The cloud, the largest message
     (14.7 MB at 720p; its build time is in docs/performance.md), has its thread to itself.
     """
@@ -93,28 +115,29 @@ def emit_frame_outputs(emit: Callable[[str, object], None], msg_header, result, 
         planes.build_cloud()
         message = planes.cloud_message(msg_header)
         disparity_emitted.wait()
-        emit('points2', message)
+        emit(TOPICS.points, message)
         return (time.perf_counter() - cloud_started) * 1e3
 
     cloud = None  # a future on the pool
     if pool is not None and settings.point_cloud:
         cloud = pool.submit(emit_cloud)
     try:
-        emit('disparity', planes.disparity_message(msg_header))
+        emit(TOPICS.disparity, planes.disparity_message(msg_header))
     finally:  # a failed disparity must not leave the cloud waiting
         disparity_emitted.set()
     if settings.depth:
-        emit('depth', outputs.depth_image(msg_header, planes.depth, settings.depth_encoding))
-        emit('depth/camera_info', outputs.camera_info_copy(msg_header, left_info))
+        emit(TOPICS.depth,
+             outputs.depth_image(msg_header, planes.depth, settings.depth_encoding))
+        emit(TOPICS.depth_info, outputs.camera_info_copy(msg_header, left_info))
     point_cloud_ms = 0.0
     if cloud is None and settings.point_cloud:
         point_cloud_ms = emit_cloud()
     if settings.color:
-        emit('disparity/color', planes.color_message(msg_header))
+        emit(TOPICS.disparity_color, planes.color_message(msg_header))
     if settings.confidence:
-        emit('confidence', planes.confidence_message(msg_header))
+        emit(TOPICS.confidence, planes.confidence_message(msg_header))
     if cloud is not None:
         point_cloud_ms = cloud.result()
-    emit('inference_info', outputs.inference_info(
+    emit(TOPICS.inference_info, outputs.inference_info(
         msg_header, result, decode_ms=decode_ms, point_cloud_ms=point_cloud_ms,
         total_ms=(time.perf_counter() - started) * 1e3, dropped_frames=dropped_frames))

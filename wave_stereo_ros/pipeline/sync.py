@@ -2,7 +2,7 @@
 
 The node uses this when `message_filters` is not importable, and `replay_bag` always uses it
 so that offline runs pair messages exactly as a live node would. The semantics follow the
-Python `message_filters` synchronisers of ROS 2 Jazzy:
+Python `message_filters` synchronizers of ROS 2 Jazzy:
 
 - every input has its own queue of at most `queue_size` messages keyed by stamp; when a queue
   overflows, its oldest message is discarded; a second message with a stamp already queued on
@@ -20,11 +20,11 @@ of a stream `unpaired()` = discarded + pending is every message that never reach
 Eviction policy, and why a stamp gate stands in front. Evicting the smallest stamp (as
 message_filters does, and so this class too) lets a burst of unpaired messages stamped in
 the future fill a queue; from then on every present-time arrival is the smallest and is
-evicted at once, so nothing pairs until the clock passes the burst. Both synchronisers are
+evicted at once, so nothing pairs until the clock passes the burst. Both synchronizers are
 therefore fed through a :class:`StampGate`, which refuses stamps that are invalid (negative
 `sec`, `nanosec` ≥ 1e9) or more than a tolerance ahead of the clock ("now" is the node's ROS
 clock, which is the bag's clock under `use_sim_time`, or a bag's log time offline), and which
-tells its owner to reset the synchroniser when messages already queued have become that far
+tells its owner to reset the synchronizer when messages already queued have become that far
 ahead because the clock went back (a looping bag, a restarted simulation). A stall then lasts
 at most the tolerance.
 """
@@ -60,7 +60,7 @@ def checked_stamp_nanoseconds(msg: Any, name: str) -> int:
 
 
 class StampGate:
-    """Admit messages to a synchroniser only when their stamps cannot stall it.
+    """Admit messages to a synchronizer only when their stamps cannot stall it.
 
     A stamp more than `future_tolerance_s` ahead of "now" is refused. When the clock reads
     zero (`use_sim_time` before the first /clock message) there is no "now" yet and stamps are
@@ -81,7 +81,7 @@ class StampGate:
             raise InputError(
                 f'{name}: stamp is {(stamp - now_ns) / NANOSECONDS_PER_SECOND:.3f} s ahead of '
                 f'this node\'s clock, more than the {self._tolerance_ns / 1e9:g} s tolerated '
-                '(future_stamp_tolerance); synchronise the camera\'s clock with this '
+                '(future_stamp_tolerance); synchronize the camera\'s clock with this '
                 'machine (chrony/PTP), or under use_sim_time publish /clock', STAMP)
         if self._newest_admitted is None or stamp > self._newest_admitted:
             self._newest_admitted = stamp
@@ -90,7 +90,7 @@ class StampGate:
     def must_reset(self, now_ns: int) -> bool:
         """Tell whether something admitted earlier is now too far ahead (the clock went back).
 
-        The caller then resets its synchroniser; the gate forgets what it admitted.
+        The caller then resets its synchronizer; the gate forgets what it admitted.
         """
         if (now_ns > 0 and self._newest_admitted is not None
                 and self._newest_admitted > now_ns + self._tolerance_ns):
@@ -103,7 +103,7 @@ class StampSynchronizer:
     """Emit one callback per complete set of N time-matched messages.
 
     `callback(*messages)` receives one message per input, in input order. It runs while the
-    synchroniser's lock is held (as in message_filters), so it should only hand the set on.
+    synchronizer's lock is held (as in message_filters), so it should only hand the set on.
     """
 
     def __init__(
@@ -113,13 +113,13 @@ class StampSynchronizer:
         queue_size: int = 10,
         slop: Optional[float] = None,
     ):
-        """Create a synchroniser for `input_count` inputs; `slop=None` means exact stamps.
+        """Create a synchronizer for `input_count` inputs; `slop=None` means exact stamps.
 
         Raises ValueError for fewer than two inputs, a queue_size below 1 or a slop that is
         not a positive number of seconds.
         """
         if input_count < 2:
-            raise ValueError(f"input_count must be at least 2 to synchronise, got {input_count}")
+            raise ValueError(f"input_count must be at least 2 to synchronize, got {input_count}")
         if queue_size < 1:
             raise ValueError(f"queue_size must be at least 1, got {queue_size}")
         if slop is not None and not slop > 0.0:

@@ -1,7 +1,7 @@
 """Keep exceptions from leaving the node's callbacks.
 
 An exception that escapes an rclpy callback ends `executor.spin()`, and so the node; one that
-escapes inside message_filters' synchroniser leaves its lock held, and so stalls it. Every
+escapes inside message_filters' synchronizer leaves its lock held, and so stalls it. Every
 callback the node owns is therefore wrapped: the error is counted per kind (callback and
 exception type), the newest is kept for /diagnostics, its traceback is logged the first time
 that kind occurs, and the callback returns a fallback value instead.

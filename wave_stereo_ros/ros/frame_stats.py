@@ -38,7 +38,7 @@ class FrameStats:
             self._note_problem(kind, reason)
 
     def record_rejection(self, kind: str, reason: str) -> None:
-        """Count one input message refused before synchronisation, remembering why."""
+        """Count one input message refused before synchronization, remembering why."""
         with self._lock:
             self.rejected += 1
             self._note_problem(kind, reason)

@@ -1,7 +1,8 @@
 """The stereo_node parameters: names, defaults, descriptions and ranges in one table.
 
-The engine, synchronisation and output settings come from :mod:`wave_stereo_ros.settings`,
-which the command-line tools read too; the parameters only the node has are declared here.
+Every parameter is a setting of :mod:`wave_stereo_ros.settings`: the engine, synchronization
+and output settings, which the command-line tools read too, and the node-only ones
+(``settings.NODE``); this module puts them in the node's order and makes their descriptors.
 config/stereo_node.yaml repeats the defaults for users to edit; a test keeps the two equal.
 """
 
@@ -11,9 +12,7 @@ from typing import Any, Dict, Mapping, Optional, Tuple
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 
 from wave_stereo_ros import settings
-from wave_stereo_ros.settings import Setting, choice_problem
-
-from .stereo_inputs import IMAGE_TRANSPORTS
+from wave_stereo_ros.settings import SETTINGS, Setting, choice_problem
 
 
 @dataclass(frozen=True)
@@ -50,36 +49,23 @@ class ParameterSpec:
         return descriptor
 
 
-PARAMETERS = (
-    ParameterSpec('weights', '',
-                  'Checkpoint path (.pth), or a bundled set by name: default (also empty) or '
-                  'compact (the CPU-sized variant).'),
-    *(ParameterSpec.of(setting) for setting in settings.ENGINE),
-    ParameterSpec('engine_failures_before_rebuild', 3,
-                  'Failed inferences in a row after which /diagnostics reports ERROR and the '
-                  'engine is rebuilt with the same settings.', (1, 1000)),
-    ParameterSpec('approximate_sync', False,
-                  'Pair inputs whose stamps differ by less than slop instead of exactly.'),
-    *(ParameterSpec.of(setting) for setting in settings.SYNC),
-    ParameterSpec('reliable_qos', False,
-                  'Subscribe reliably (needed for bag playback) instead of SensorData QoS.'),
-    ParameterSpec('image_transport', 'raw', 'Subscribe to raw images, or to <image topic>'
-                  '/compressed (jpeg/png from image_transport\'s compressed plugin).',
-                  choices=IMAGE_TRANSPORTS),
-    ParameterSpec('publish_point_cloud', True, 'Publish points2 while it has subscribers.'),
-    ParameterSpec('point_cloud.use_color', True, 'Add the packed rgb field from the left image.'),
-    *(ParameterSpec.of(setting) for setting in settings.OUTPUT),
-)
-DEFAULTS: Dict[str, Any] = {spec.name: spec.default for spec in PARAMETERS}
+PARAMETERS = tuple(ParameterSpec.of(setting) for setting in (
+    *settings.ENGINE, SETTINGS['engine_failures_before_rebuild'],
+    SETTINGS['approximate_sync'], *settings.SYNC, SETTINGS['reliable_qos'],
+    SETTINGS['image_transport'],
+    SETTINGS['publish_point_cloud'], SETTINGS['point_cloud.use_color'], *settings.OUTPUT))
+"""Every setting once (settings.NODE's beside the group each belongs with), in the order
+``ros2 param list`` and config/stereo_node.yaml show them."""
+PARAMETER_DEFAULTS: Dict[str, Any] = {spec.name: spec.default for spec in PARAMETERS}
 
-ENGINE_CONSTRUCTION = ('weights',) + tuple(
+ENGINE_CONSTRUCTION = tuple(
     s.name for s in settings.ENGINE if s.name not in settings.RUNTIME_ENGINE_SETTINGS)
 """Changing one of these builds a new engine."""
 ENGINE_SETTINGS = settings.RUNTIME_ENGINE_SETTINGS
 """These go to engine.configure() between frames."""
 INPUT_SETTINGS = ('approximate_sync', *(s.name for s in settings.SYNC), 'reliable_qos',
                   'image_transport')
-"""Changing one of these re-creates the subscriptions and the synchroniser."""
+"""Changing one of these re-creates the subscriptions and the synchronizer."""
 
 
 def cross_check(values: Mapping[str, Any]) -> Optional[str]:

@@ -1,10 +1,10 @@
-"""Subscriptions to the four rectified-stereo inputs, synchronised by header stamp.
+"""Subscriptions to the four rectified-stereo inputs, synchronized by header stamp.
 
-message_filters' synchronisers are used when the ROS install has them; otherwise our
+message_filters' synchronizers are used when the ROS install has them; otherwise our
 StampSynchronizer, which has the same semantics and also counts messages that never found
 partners. Either way every message first passes a StampGate (see wave_stereo_ros.pipeline.sync
 for the eviction policy): a stamp that is invalid or too far in the future is refused before
-it can crash or stall the synchroniser, and the synchroniser is rebuilt empty when the clock
+it can crash or stall the synchronizer, and the synchronizer is rebuilt empty when the clock
 has gone back behind what it holds, or when it raised (message_filters would keep its lock).
 
 Images are taken raw and decoded by rosbags into views of the received bytes: rclpy's
@@ -23,21 +23,17 @@ from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 from wave_stereo_ros.pipeline.errors import MESSAGE, InputError
 from wave_stereo_ros.pipeline.sync import StampGate, StampSynchronizer
 from wave_stereo_ros.pipeline.typestore import COMPRESSED_IMAGE, IMAGE, deserialize
+from wave_stereo_ros.settings import TOPICS
 
 from .callback_guard import CallbackGuard
 
 try:
     import message_filters
-except ImportError:  # not on PyPI: pip-only installs fall back to our synchroniser
+except ImportError:  # not on PyPI: pip-only installs fall back to our synchronizer
     message_filters = None
 
-INPUTS = (
-    ('left/image_rect', Image),
-    ('right/image_rect', Image),
-    ('left/camera_info', CameraInfo),
-    ('right/camera_info', CameraInfo),
-)
-IMAGE_TRANSPORTS = ('raw', 'compressed')
+INPUTS = tuple(zip(TOPICS.inputs, (Image, Image, CameraInfo, CameraInfo)))
+"""(topic relative to the namespace, type) of the four inputs, in the synchronizer's order."""
 RAW_TAKEN = {Image: IMAGE, CompressedImage: COMPRESSED_IMAGE}
 """Input types taken as CDR bytes, with the rosbags type each is decoded as."""
 
@@ -57,7 +53,7 @@ def subscribed_inputs(node: Node, transport: str):
 def image_from_cdr(raw: bytes, typename: str, topic: str):
     """Decode a raw-taken image; its pixels stay a view of `raw`.
 
-    The stamp becomes a builtin_interfaces/Time, which message_filters' synchronisers take.
+    The stamp becomes a builtin_interfaces/Time, which message_filters' synchronizers take.
     """
     try:
         msg = deserialize(raw, typename)
@@ -73,7 +69,7 @@ def image_from_cdr(raw: bytes, typename: str, topic: str):
 def input_qos(reliable: bool, depth: int) -> QoSProfile:
     """SensorData QoS (best effort, volatile), or the same made reliable for bag playback.
 
-    The history is as deep as the synchroniser's queue, so a burst that the synchroniser
+    The history is as deep as the synchronizer's queue, so a burst that the synchronizer
     could still pair is not lost in the subscription first.
     """
     qos = QoSProfile(
@@ -86,7 +82,7 @@ def input_qos(reliable: bool, depth: int) -> QoSProfile:
 
 
 class _MessageFiltersSync:
-    """message_filters' synchroniser, fed from our own subscriptions through SimpleFilters."""
+    """message_filters' synchronizer, fed from our own subscriptions through SimpleFilters."""
 
     implementation = 'message_filters'
 
@@ -121,9 +117,9 @@ class _OwnSync:
 
 
 class StereoInputs:
-    """Call `on_set(left_image, right_image, left_info, right_info)` per synchronised set.
+    """Call `on_set(left_image, right_image, left_info, right_info)` per synchronized set.
 
-    `on_set` runs under the synchroniser's lock, so it must only hand the set on, and must
+    `on_set` runs under the synchronizer's lock, so it must only hand the set on, and must
     not raise. `on_reject(error)` gets the InputError of every message the gate refuses.
     Subscription callbacks run through `guard`.
     """
@@ -178,7 +174,7 @@ class StereoInputs:
         self._sync = self._new_sync()
         self.resets += 1
         self._node.get_logger().warning(
-            f'synchroniser rebuilt empty because {why}; '
+            f'synchronizer rebuilt empty because {why}; '
             f'{"its queued messages" if unpaired is None else f"{unpaired} queued messages"} '
             'were dropped')
 

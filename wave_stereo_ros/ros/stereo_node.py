@@ -1,9 +1,9 @@
-"""stereo_node: synchronised rectified stereo in, disparity, depth and PointCloud2 out.
+"""stereo_node: synchronized rectified stereo in, disparity, depth and PointCloud2 out.
 
 Threads:
 
 - the executor (rclpy's events executor where it has one, ros/executor.py), spun by the
-  main thread, runs every callback: the subscriptions, the synchroniser's hand-off, the
+  main thread, runs every callback: the subscriptions, the synchronizer's hand-off, the
   diagnostics timer and the parameter callbacks. The hand-off only puts the newest complete
   set into a one-item slot; a set still waiting there when a newer one arrives is dropped
   and counted, so latency stays bounded at any input rate;
@@ -12,7 +12,7 @@ Threads:
   the output thread rather than pile results up;
 - the output thread (``stereo_outputs``) builds and publishes frame N's messages while
   frame N+1 is inferred. A helper (``stereo_geometry``, a one-thread pool) builds every
-  other row band of the disparity, depth, colour and confidence planes beside it, then
+  other row band of the disparity, depth, color and confidence planes beside it, then
   builds and publishes the point cloud while the output thread publishes the images;
 - an engine builder (``stereo_engine_builder``), started by a parameter change or by the
   inference thread after repeated failures, builds a new engine while the old one serves.
@@ -29,7 +29,7 @@ on /diagnostics and undone (the parameters return to the serving engine's values
 engine that fails ``engine_failures_before_rebuild`` frames in a row puts /diagnostics at
 ERROR and is rebuilt in the same way, with the same parameters, until frames succeed again.
 
-Robustness: every callback the node owns (subscriptions, the synchroniser hand-off, the
+Robustness: every callback the node owns (subscriptions, the synchronizer hand-off, the
 diagnostics timer, the parameter callback) runs through a CallbackGuard, so no message or
 bug ends the node; bad input is refused with a reason whose kind throttles the log and is
 counted on /diagnostics.
@@ -75,7 +75,7 @@ from wave_stereo_ros.pipeline.typestore import (
     prepare_codecs,
     serialized_view,
 )
-from wave_stereo_ros.settings import BACKENDS
+from wave_stereo_ros.settings import BACKENDS, NODE_NAME, TOPICS
 
 from .callback_guard import CallbackGuard
 from .dds_profile import (
@@ -133,7 +133,7 @@ class StereoNode(Node):
         Raises (for main() to report) when a parameter is inconsistent or the engine cannot
         be built, e.g. a missing weights file or an unavailable device.
         """
-        super().__init__('stereo_node', **node_options)
+        super().__init__(NODE_NAME, **node_options)
         for spec in PARAMETERS:
             self.declare_parameter(spec.name, spec.default, spec.descriptor())
         settings = {spec.name: self.get_parameter(spec.name).value for spec in PARAMETERS}
@@ -168,21 +168,19 @@ class StereoNode(Node):
         self._log_lock = threading.Lock()  # the worker and the executor both report
 
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        self._disparity_pub = self.create_publisher(DisparityImage, 'disparity', reliable)
-        self._depth_pub = self.create_publisher(Image, 'depth', reliable)
-        self._depth_info_pub = self.create_publisher(CameraInfo, 'depth/camera_info', reliable)
-        self._cloud_pub = self.create_publisher(PointCloud2, 'points2', reliable)
-        self._color_pub = self.create_publisher(Image, 'disparity/color', reliable)
-        self._confidence_pub = self.create_publisher(Image, 'confidence', reliable)
-        self._info_pub = self.create_publisher(StereoInferenceInfo, '~/inference_info',
-                                               reliable)
+        self._disparity_pub = self.create_publisher(DisparityImage, TOPICS.disparity, reliable)
+        self._depth_pub = self.create_publisher(Image, TOPICS.depth, reliable)
+        self._depth_info_pub = self.create_publisher(CameraInfo, TOPICS.depth_info, reliable)
+        self._cloud_pub = self.create_publisher(PointCloud2, TOPICS.points, reliable)
+        self._color_pub = self.create_publisher(Image, TOPICS.disparity_color, reliable)
+        self._confidence_pub = self.create_publisher(Image, TOPICS.confidence, reliable)
+        self._info_pub = self.create_publisher(StereoInferenceInfo,
+                                               f'~/{TOPICS.inference_info}', reliable)
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', reliable)
         self._publish_serialized = {
-            name: serialized_publisher(publisher) for name, publisher in (
-                ('disparity', self._disparity_pub), ('depth', self._depth_pub),
-                ('depth/camera_info', self._depth_info_pub), ('points2', self._cloud_pub),
-                ('disparity/color', self._color_pub), ('confidence', self._confidence_pub),
-                ('inference_info', self._info_pub))}
+            name: serialized_publisher(publisher) for name, publisher in zip(TOPICS.outputs, (
+                self._disparity_pub, self._depth_pub, self._depth_info_pub, self._cloud_pub,
+                self._color_pub, self._confidence_pub, self._info_pub))}
         # The outputs' types, as serialised by the pipeline, and the raw-taken inputs'.
         prepare_codecs({DISPARITY_IMAGE, IMAGE, CAMERA_INFO, POINT_CLOUD2, INFERENCE_INFO,
                         *RAW_TAKEN.values()})
@@ -235,7 +233,7 @@ class StereoNode(Node):
 
     def _subscribe(self, settings: Dict[str, Any]) -> StereoInputs:
         return StereoInputs(
-            self, self._guard.wrap('synchroniser hand-off', self._hand_off),
+            self, self._guard.wrap('synchronizer hand-off', self._hand_off),
             lambda error: self._report(error.kind, str(error), self._stats.record_rejection,
                                        'rejecting message'),
             self._guard, approximate=settings['approximate_sync'], slop=settings['slop'],
@@ -244,7 +242,7 @@ class StereoNode(Node):
             transport=settings['image_transport'])
 
     def _hand_off(self, left_image, right_image, left_info, right_info):
-        """Pass the set to the worker; this runs under the synchroniser's lock."""
+        """Pass the set to the worker; this runs under the synchronizer's lock."""
         self._slot.put((time.monotonic(), left_image, right_image, left_info, right_info))
 
     # Parameters -------------------------------------------------------------------------
@@ -419,17 +417,11 @@ class StereoNode(Node):
 
     def _publish(self, arrived, started, decode_ms, header, left_info, left, camera, result):
         settings = self._settings
-        output_settings = OutputSettings(
-            max_disparity=settings['max_disparity'],
-            confidence_threshold=settings['confidence_threshold'],
+        output_settings = OutputSettings.from_settings(
+            settings,
             point_cloud=(settings['publish_point_cloud']
                          and self._cloud_pub.get_subscription_count() > 0),
-            point_cloud_color=settings['point_cloud.use_color'],
-            min_depth=settings['point_cloud.min_depth'],
-            max_depth=settings['point_cloud.max_depth'],
-            decimation=settings['point_cloud.decimation'],
             depth=self._depth_pub.get_subscription_count() > 0,
-            depth_encoding=settings['depth.encoding'],
             color=self._color_pub.get_subscription_count() > 0,
             confidence=self._confidence_pub.get_subscription_count() > 0)
         emit_frame_outputs(
@@ -520,9 +512,8 @@ def _parse_command_line(args) -> None:
         prog='stereo_node', formatter_class=argparse.RawDescriptionHelpFormatter,
         description='WAVE-Stereo disparity and point clouds from rectified stereo.',
         epilog=f'inputs: {", ".join(topic for topic, _ in INPUTS)}\n'
-               'outputs: disparity, depth, depth/camera_info, points2, disparity/color, '
-               'confidence, '
-               '~/inference_info, /diagnostics\n'
+               f'outputs: {", ".join(TOPICS.outputs[:-1])}, '  # inference_info is last
+               f'~/{TOPICS.inference_info}, /diagnostics\n'
                f'parameters (--ros-args -p name:=value):\n{parameters}')
     parser.parse_args(remove_ros_args(args)[1:])
 

@@ -25,6 +25,7 @@ import numpy as np
 
 from ..inference.capabilities import torch_bf16_note, unavailable
 from ..machine import cpu_name
+from ..settings import DEFAULTS, SETTINGS, add_arguments, argument_type
 
 CPU_CONFIGS = ("torch:fp32", "torch:bf16", "onnxruntime:fp32", "openvino:fp32",
                "openvino:bf16")
@@ -49,12 +50,14 @@ def parse_args(argv=None):
                              f"set {' '.join(CPU_CONFIGS)}, or the GPU set when CUDA is up)")
     parser.add_argument("--sizes", nargs="+", default=["384x640", "736x1280"],
                         help="network sizes HxW (multiples of 32)")
-    parser.add_argument("--iterations", type=int, nargs="+", default=[4, 8])
+    parser.add_argument("--iterations", type=argument_type(SETTINGS["iterations"]), nargs="+",
+                        default=[4, 8])
     parser.add_argument("--rounds", type=int, default=3, help="processes per configuration")
     parser.add_argument("--repeats", type=int, default=3, help="timed frames per process")
     parser.add_argument("--threads", type=int, default=2, help="CPU threads of every backend")
-    parser.add_argument("--device", default="auto", help="torch device of the torch rows")
-    parser.add_argument("--weights", default="")
+    parser.add_argument("--device", default=DEFAULTS["device"],
+                        help="torch device of the torch rows")
+    add_arguments(parser, [SETTINGS["weights"]])
     parser.add_argument("--cache-dir", default=None, help="exported-model cache")
     parser.add_argument("--json", default=None, help="also write the table as JSON")
     parser.add_argument("--worker-timeout", type=float, default=None,

@@ -40,8 +40,8 @@ def parse_args(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--height", type=int, default=384)
     parser.add_argument("--width", type=int, default=640)
-    add_arguments(parser, [s for s in ENGINE if s.name in ("iterations", "device", "precision")])
-    parser.add_argument("--weights", default=None)
+    add_arguments(parser, [s for s in ENGINE
+                           if s.name in ("weights", "iterations", "device", "precision")])
     parser.add_argument("--repeats", type=int, default=5, help="timed runs (after warm-up)")
     parser.add_argument("--warmup", type=int, default=1)
     parser.add_argument("--threads", type=int, default=None, help="torch CPU threads")

@@ -14,14 +14,13 @@ from ..inference.engine import load_network
 from ..inference.errors import WeightsError
 from ..inference.export import (
     OPSET,
-    ExportSettings,
+    NetworkSettings,
     compare_with_torch,
     export_onnx,
     file_sha256,
     metadata_path,
 )
-from ..model.config import UPSAMPLE_MODES
-from ..settings import DEFAULTS
+from ..settings import SETTINGS, add_arguments
 
 
 def fixed_pair(height: int, width: int):
@@ -48,14 +47,10 @@ def parse_args(argv=None):
     """Read the command-line options."""
     parser = argparse.ArgumentParser(prog="export", description=__doc__.splitlines()[0])
     parser.add_argument("output", help="ONNX file to write (MODEL.json is written beside it)")
-    parser.add_argument("--weights", default="",
-                        help="checkpoint (.pth); empty = the bundled default weights")
     parser.add_argument("--size", type=parse_size, default=(384, 640),
                         help="network input HxW, multiples of 32 (default 384x640)")
-    parser.add_argument("--iterations", type=int, default=DEFAULTS["iterations"])
-    parser.add_argument("--pgcp-every", type=int, default=DEFAULTS["pgcp_every"])
-    parser.add_argument("--upsample-mode", choices=UPSAMPLE_MODES,
-                        default=DEFAULTS["upsample_mode"])
+    add_arguments(parser, [SETTINGS[name] for name in (
+        "weights", "iterations", "pgcp_every", "upsample_mode")])
     parser.add_argument("--opset", type=int, default=OPSET)
     parser.add_argument("--float-inputs", action="store_true",
                         help="take normalised float 1x3xHxW inputs instead of uint8 RGB")
@@ -68,7 +63,7 @@ def main(argv=None) -> int:
     """Export one model, check it, report its agreement with torch."""
     args = parse_args(argv)
     try:
-        settings = ExportSettings(*args.size, args.iterations, args.pgcp_every,
+        settings = NetworkSettings(*args.size, args.iterations, args.pgcp_every,
                                   args.upsample_mode, not args.float_inputs, args.opset)
         model, weights_path = load_network(args.weights, allow_random_weights=False)
     except (ValueError, WeightsError) as error:

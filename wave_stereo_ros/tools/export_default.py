@@ -27,6 +27,7 @@ import torch
 from ..inference import DEFAULT_WEIGHTS
 from ..model import CheckpointError, model_from_checkpoint, save_checkpoint
 from ..offline.sgbm_comparison import compare, format_table
+from ..settings import DEFAULTS
 from ..training.train import LAST_CHECKPOINT
 
 MAX_BYTES = 16 * 1024 * 1024
@@ -160,7 +161,8 @@ def main(argv: Optional[List[str]] = None) -> int:
     try:
         record = export_weights(checkpoint, args.out, args.hardware)
         # The engine default (8) decides the bar; the training count is shown beside it.
-        iterations = [8] + [n for n in [record.get("train_iters")] if n and n != 8]
+        default = DEFAULTS["iterations"]
+        iterations = [default] + [n for n in [record.get("train_iters")] if n and n != default]
         scores = compare(args.out, iterations, device=args.device)
     except (ValueError, CheckpointError, RuntimeError) as exc:
         print(f"export_default: error: {exc}", file=sys.stderr)

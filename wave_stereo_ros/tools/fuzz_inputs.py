@@ -37,7 +37,7 @@ def _stamp(nanoseconds: int) -> Time:
     return Time(sec=sec, nanosec=nanosec)
 
 
-def image_message(array: np.ndarray, stamp: Time, encoding: str, frame_id: str) -> Image:
+def rclpy_image(array: np.ndarray, stamp: Time, encoding: str, frame_id: str) -> Image:
     """Wrap `array` (H×W or H×W×C) in an Image with unpadded rows."""
     msg = Image(height=array.shape[0], width=array.shape[1], encoding=encoding,
                 step=array.nbytes // array.shape[0], data=array.tobytes())
@@ -102,7 +102,7 @@ class FuzzInputs:
             for index in range(2):
                 gray = np.frombuffer(bytes(messages[index].data), np.uint8).reshape(
                     self._height, self._width, 3)[..., 0].astype('>u2') * 257
-                messages[index] = image_message(gray, stamp, 'mono16',
+                messages[index] = rclpy_image(gray, stamp, 'mono16',
                                                 messages[index].header.frame_id)
                 messages[index].is_bigendian = 1
         elif variant == 'is_bigendian 8-bit':
@@ -125,8 +125,8 @@ class FuzzInputs:
     def _set(self, stamp, frame_id='left_optical'):
         left, right = self._pair()
         height, width = left.shape[:2]
-        return [image_message(left, stamp, 'rgb8', frame_id),
-                image_message(right, stamp, 'rgb8', 'right_optical'),
+        return [rclpy_image(left, stamp, 'rgb8', frame_id),
+                rclpy_image(right, stamp, 'rgb8', 'right_optical'),
                 camera_info_message(stamp, width, height, right=False),
                 camera_info_message(stamp, width, height, right=True)]
 
@@ -151,7 +151,7 @@ class FuzzInputs:
         values.reshape(-1)[::7] = np.nan
         values.reshape(-1)[::11] = np.inf
         for index in range(2):
-            messages[index] = image_message(values, stamp, '32FC1', 'left_optical')
+            messages[index] = rclpy_image(values, stamp, '32FC1', 'left_optical')
         return 'float image with NaN/inf', list(enumerate(messages))
 
     def _case_encoding_mismatch(self, stamp):
@@ -182,7 +182,7 @@ class FuzzInputs:
     def _case_left_right_size_mismatch(self, stamp):
         messages = self._set(stamp)
         right = self._pair(self._height, self._width - 8)[1]
-        messages[1] = image_message(right, stamp, 'rgb8', 'right_optical')
+        messages[1] = rclpy_image(right, stamp, 'rgb8', 'right_optical')
         return 'left/right size mismatch', list(enumerate(messages))
 
     def _case_image_camera_info_mismatch(self, stamp):

@@ -7,7 +7,7 @@ The node under test runs in a process of its own, started as stereo_node starts
 (the --weights file, else the bundled default weights, else seeded random ones: the timings
 do not depend on them). This process plays the camera, publishing one synthetic rectified
 pair at a time over loopback DDS, and the consumers, subscribing raw to disparity, points2
-and inference_info (and, with --all-outputs, depth, depth/camera_info, colour and
+and inference_info (and, with --all-outputs, depth, depth/camera_info, color and
 confidence), as rviz or nav2 would from their own processes. Per frame it prints the node's
 own stage times from StereoInferenceInfo and the end-to-end time seen by the consumer;
 overhead = total − inference is what the node adds (decode, every output built, serialised
@@ -53,7 +53,7 @@ from wave_stereo_ros.msg import StereoInferenceInfo
 from wave_stereo_ros.pipeline.process_tuning import reuse_freed_memory
 from wave_stereo_ros.pipeline.sync import stamp_nanoseconds
 from wave_stereo_ros.pipeline.typestore import DISPARITY_IMAGE, deserialize
-from wave_stereo_ros.settings import ENGINE, add_arguments, chosen
+from wave_stereo_ros.settings import ENGINE, NODE_NAME, TOPICS, add_arguments, chosen
 
 from ..ros.dds_profile import use_large_data_profile
 from ..ros.executor import BackgroundSpinner
@@ -149,9 +149,7 @@ def _parse_arguments(argv):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--width', type=int, default=1280)
     parser.add_argument('--height', type=int, default=720)
-    add_arguments(parser, ENGINE)
-    parser.add_argument('--weights', default='',
-                        help='checkpoint; default: the bundled weights (random if none)')
+    add_arguments(parser, ENGINE)  # --weights among them (empty: bundled, else random)
     parser.add_argument('--frames', type=int, default=5, help='timed frames after 1 warm-up')
     parser.add_argument('--all-outputs', action='store_true',
                         help='also subscribe to depth, disparity/color and confidence')
@@ -168,8 +166,7 @@ def _parse_arguments(argv):
 def _serve(options) -> None:
     """Run the node under test, as ``stereo_node`` runs, with the benchmark's engine."""
     overrides = [Parameter(name, value=value) for name, value in chosen(options, ENGINE).items()]
-    overrides += [Parameter('weights', value=options.weights),
-                  Parameter('reliable_qos', value=True)]
+    overrides.append(Parameter('reliable_qos', value=True))
     if options.stand_in_ms is not None:
         factory = functools.partial(StandInEngine, options.stand_in_ms)
     else:
@@ -214,8 +211,7 @@ def _measure(client, options, node_process) -> None:
     """Publish the pairs as the camera, receive every output as the consumers, print."""
     publishers = [client.create_publisher(Image if 'image' in topic else CameraInfo, topic,
                                           RELIABLE)
-                  for topic in ('left/image_rect', 'right/image_rect', 'left/camera_info',
-                                'right/camera_info')]
+                  for topic in TOPICS.inputs]
     publish = [serialized_publisher(publisher) for publisher in publishers]
     arrivals = {}
     infos = {}
@@ -235,7 +231,7 @@ def _measure(client, options, node_process) -> None:
 
     def on_diagnostics(msg):
         for status in msg.status:
-            if status.name.startswith(f'{NAMESPACE}/stereo_node:'):
+            if status.name.startswith(f'{NAMESPACE}/{NODE_NAME}:'):
                 with done:
                     node_counters.update((value.key, value.value) for value in status.values)
                     node_counters['updates'] = node_counters.get('updates', 0) + 1
@@ -243,19 +239,20 @@ def _measure(client, options, node_process) -> None:
 
     # Raw subscriptions: the consumers only count what arrives, they do not decode it.
     subscriptions = [
-        client.create_subscription(DisparityImage, 'disparity', on_disparity, RELIABLE,
+        client.create_subscription(DisparityImage, TOPICS.disparity, on_disparity, RELIABLE,
                                    raw=True),
-        client.create_subscription(PointCloud2, 'points2', lambda raw: None, RELIABLE,
+        client.create_subscription(PointCloud2, TOPICS.points, lambda raw: None, RELIABLE,
                                    raw=True),
-        client.create_subscription(StereoInferenceInfo, 'stereo_node/inference_info', on_info,
-                                   RELIABLE),
+        client.create_subscription(StereoInferenceInfo,
+                                   f'{NODE_NAME}/{TOPICS.inference_info}', on_info, RELIABLE),
         client.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, RELIABLE)]
     if options.all_outputs:
         subscriptions += [client.create_subscription(Image, topic, lambda raw: None, RELIABLE,
                                                      raw=True)
-                          for topic in ('depth', 'disparity/color', 'confidence')]
+                          for topic in (TOPICS.depth, TOPICS.disparity_color,
+                                        TOPICS.confidence)]
         subscriptions.append(client.create_subscription(
-            CameraInfo, 'depth/camera_info', lambda raw: None, RELIABLE, raw=True))
+            CameraInfo, TOPICS.depth_info, lambda raw: None, RELIABLE, raw=True))
     deadline = time.monotonic() + NODE_START_TIMEOUT_S
     while not (all(p.get_subscription_count() for p in publishers)
                and all(client.count_publishers(s.topic_name) for s in subscriptions)):

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from ..inference.capabilities import unavailable
+from ..settings import DEFAULTS
 from .backend_benchmark import agreement, parse_config
 
 FIXTURE = Path(__file__).resolve().parents[2] / "test" / "data" / "parity_motorcycle_160x320.npz"
@@ -29,7 +30,8 @@ def parse_args(argv=None):
                                                        "onnxruntime:fp32", "openvino:fp32",
                                                        "openvino:bf16"])
     parser.add_argument("--fixture", default=str(FIXTURE))
-    parser.add_argument("--device", default="auto", help="torch device of the torch rows")
+    parser.add_argument("--device", default=DEFAULTS["device"],
+                        help="torch device of the torch rows")
     parser.add_argument("--cache-dir", default=None)
     return parser.parse_args(argv)
 

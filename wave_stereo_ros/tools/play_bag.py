@@ -22,7 +22,7 @@ from rclpy.utilities import remove_ros_args
 from wave_stereo_ros.pipeline.bagio import (
     TRUNCATED_INPUT_STATUS,
     BagError,
-    deserialize,
+    decode_recorded,
     image_topic,
     open_reader,
     read_messages,
@@ -31,10 +31,11 @@ from wave_stereo_ros.pipeline.bagio import (
 from wave_stereo_ros.pipeline.sync import stamp_nanoseconds
 from wave_stereo_ros.pipeline.typestore import DISPARITY_IMAGE
 from wave_stereo_ros.ros.executor import BackgroundSpinner
+from wave_stereo_ros.settings import TOPICS, absolute_topic
 
-STEREO_INPUTS = ('/stereo/left/image_rect', '/stereo/right/image_rect',
-                 '/stereo/left/camera_info', '/stereo/right/camera_info',
-                 '/stereo/left/image_rect/compressed', '/stereo/right/image_rect/compressed')
+STEREO_INPUTS = (*(absolute_topic(name) for name in TOPICS.inputs),
+                 *(f'{absolute_topic(name)}/compressed'
+                   for name in (TOPICS.left_image, TOPICS.right_image)))
 """The node's inputs, raw or compressed: those the bag has are waited for."""
 RELIABLE = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 
@@ -113,7 +114,7 @@ class Player:
                 time.sleep(delay)
             self.publishers[connection.topic].publish(bytes(raw))
             if connection.topic == stamps_of:
-                message = deserialize(raw, connection.msgtype, connection.topic)
+                message = decode_recorded(raw, connection.msgtype, connection.topic)
                 played.append(stamp_nanoseconds(message))
         return played
 
@@ -136,7 +137,7 @@ def build_parser() -> argparse.ArgumentParser:
                         '(and, with --expect, for its publisher)')
     parser.add_argument('--expect', metavar='TOPIC',
                         help='DisparityImage topic that must answer every played left image, '
-                        'e.g. /stereo/disparity')
+                        f'e.g. {absolute_topic(TOPICS.disparity)}')
     parser.add_argument('--left-topic', default=None,
                         help='left image topic whose stamps --expect checks (default: '
                              f'{STEREO_INPUTS[0]}, or its /compressed one if only that is in '

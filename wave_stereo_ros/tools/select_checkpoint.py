@@ -16,7 +16,7 @@ from types import SimpleNamespace
 import torch
 
 from ..model import CheckpointError, model_from_checkpoint
-from ..settings import DEFAULTS
+from ..settings import DEFAULTS, SETTINGS, argument_type
 from ..training.train import validate
 
 SELECTION_SEED = 1000
@@ -39,7 +39,8 @@ def main(argv=None) -> int:
     parser.add_argument("--scenes", type=int, default=32)
     parser.add_argument("--crop", type=int, nargs=2, default=(192, 384), metavar=("H", "W"))
     parser.add_argument("--device", default="cpu")
-    parser.add_argument("--iterations", type=int, default=DEFAULTS["iterations"],
+    parser.add_argument("--iterations", type=argument_type(SETTINGS["iterations"]),
+                        default=DEFAULTS["iterations"],
                         help="GRU iterations the candidates run at")
     args = parser.parse_args(argv)
     rows = {}

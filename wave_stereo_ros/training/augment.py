@@ -1,7 +1,7 @@
 """CREStereo-style augmentation that keeps images and disparity geometrically consistent.
 
-Photometric changes (asymmetric colour jitter, grayscale, blur, region noise, erasing of
-right-image patches, and the cameras' own effects on the final crop: per-view gamma, colour
+Photometric changes (asymmetric color jitter, grayscale, blur, region noise, erasing of
+right-image patches, and the cameras' own effects on the final crop: per-view gamma, color
 cast and vignetting, sensor noise, JPEG) leave disparity untouched. Spatial changes do not:
 a horizontal scale
 sx multiplies disparity by sx, a vertical scale leaves it alone, and a crop taken at the same
@@ -31,7 +31,7 @@ class AugmentConfig:
     contrast: float = 0.4
     saturation: float = 0.4
     hue: float = 0.5 / 3.14
-    asymmetric_colour_probability: float = 0.2
+    asymmetric_color_probability: float = 0.2
     grayscale_probability: float = 0.1
     blur_probability: float = 0.2
     max_blur_sigma: float = 1.5
@@ -43,8 +43,8 @@ class AugmentConfig:
     # Camera effects on the crop, drawn per pair; magnitudes differ per view.
     gamma_probability: float = 0.2
     max_log2_gamma: float = 0.3
-    colour_cast_probability: float = 0.2
-    max_colour_cast: float = 0.08  # per-channel gain deviation
+    color_cast_probability: float = 0.2
+    max_color_cast: float = 0.08  # per-channel gain deviation
     vignetting_probability: float = 0.2
     max_vignetting: float = 0.4  # darkening in the crop's corners
     sensor_noise_probability: float = 0.3
@@ -64,7 +64,7 @@ class AugmentConfig:
             raise ValueError("min_log2_scale must not exceed max_log2_scale")
 
 
-def _jitter_colour(image: np.ndarray, config: AugmentConfig, rng: np.random.Generator):
+def _jitter_color(image: np.ndarray, config: AugmentConfig, rng: np.random.Generator):
     """Apply brightness/contrast/saturation/hue changes in a random order (ColorJitter's)."""
     tensor = torch.from_numpy(np.ascontiguousarray(image)).permute(2, 0, 1)
     adjustments = [
@@ -80,11 +80,11 @@ def _jitter_colour(image: np.ndarray, config: AugmentConfig, rng: np.random.Gene
 
 
 def photometric(left, right, config: AugmentConfig, rng: np.random.Generator):
-    """Colour jitter (sometimes different per view), grayscale, blur and region noise."""
-    if rng.random() < config.asymmetric_colour_probability:
-        left, right = _jitter_colour(left, config, rng), _jitter_colour(right, config, rng)
+    """Color jitter (sometimes different per view), grayscale, blur and region noise."""
+    if rng.random() < config.asymmetric_color_probability:
+        left, right = _jitter_color(left, config, rng), _jitter_color(right, config, rng)
     else:
-        both = _jitter_colour(np.concatenate([left, right], axis=0), config, rng)
+        both = _jitter_color(np.concatenate([left, right], axis=0), config, rng)
         left, right = both[: left.shape[0]], both[left.shape[0]:]
     if rng.random() < config.grayscale_probability:
         left, right = (np.repeat(cv2.cvtColor(v, cv2.COLOR_RGB2GRAY)[..., None], 3, axis=2)
@@ -105,7 +105,7 @@ def photometric(left, right, config: AugmentConfig, rng: np.random.Generator):
 
 
 def erase_right_patches(right, config: AugmentConfig, rng: np.random.Generator):
-    """Paint random right-image rectangles with its mean colour, imitating occluders."""
+    """Paint random right-image rectangles with its mean color, imitating occluders."""
     if rng.random() >= config.erase_probability:
         return right
     right = right.copy()
@@ -164,14 +164,14 @@ def _vignette(height: int, width: int, strength: float, centre) -> np.ndarray:
 
 
 def camera_effects(left, right, config: AugmentConfig, rng: np.random.Generator):
-    """Imitate two imperfect cameras: gamma, colour cast, vignetting, sensor noise, JPEG.
+    """Imitate two imperfect cameras: gamma, color cast, vignetting, sensor noise, JPEG.
 
     Whether an effect applies is drawn per pair; its magnitude per view, so the views
     differ photometrically the way real stereo rigs do. Applied to the final crop, where a
     camera would (the vignette centres near the crop's, JPEG blocks align with it).
     """
     effects = {name: rng.random() < getattr(config, f"{name}_probability")
-               for name in ("gamma", "colour_cast", "vignetting", "sensor_noise", "jpeg")}
+               for name in ("gamma", "color_cast", "vignetting", "sensor_noise", "jpeg")}
     views = []
     for view in (left, right):
         height, width = view.shape[:2]
@@ -179,8 +179,8 @@ def camera_effects(left, right, config: AugmentConfig, rng: np.random.Generator)
         if effects["gamma"]:
             gamma = 2.0 ** rng.uniform(-config.max_log2_gamma, config.max_log2_gamma)
             view = 255.0 * (view / 255.0) ** gamma
-        if effects["colour_cast"]:
-            view = view * rng.uniform(1 - config.max_colour_cast, 1 + config.max_colour_cast,
+        if effects["color_cast"]:
+            view = view * rng.uniform(1 - config.max_color_cast, 1 + config.max_color_cast,
                                       3).astype(np.float32)
         if effects["vignetting"]:
             centre = (rng.uniform(0.4, 0.6) * width, rng.uniform(0.4, 0.6) * height)

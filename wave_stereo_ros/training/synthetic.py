@@ -2,7 +2,7 @@
 
 A scene is a stack of layers (a background, sometimes a floor, random ellipses, convex
 polygons and thin bars), each textured with a photograph that scikit-image ships, a periodic
-pattern or a flat colour. A 3-D plane projects to a disparity that is affine in the image,
+pattern or a flat color. A 3-D plane projects to a disparity that is affine in the image,
 d(x, y) = a·x + b·y + c, so the right view inverts x_r = x_l − d(x_l, y) in closed form; curved
 layers add smooth Gaussian bumps to the plane and invert it by a fixed-point iteration that
 contracts because |∂d/∂x| < 0.5. A z-buffer on disparity (larger is nearer) resolves
@@ -120,14 +120,14 @@ class Layer:
     plane: Tuple[float, float, float]  # (a, b, c): d = a*x + b*y + c
     shape: str
     shape_params: np.ndarray
-    texture: Optional[np.ndarray]  # None means a pattern or a flat colour
-    colour: np.ndarray
+    texture: Optional[np.ndarray]  # None means a pattern or a flat color
+    color: np.ndarray
     texture_affine: np.ndarray  # 2x3: surface (x, y, 1) -> texture (u, v)
     right_gain: float = 1.0  # view-dependent brightness of the right view
     highlight: Optional[np.ndarray] = None  # (x, y, radius, strength) in image coordinates
     highlight_shift: float = 0.0  # extra right-view shift that does not follow the surface
     bumps: Optional[np.ndarray] = None  # rows (x, y, amplitude, sigma_u, sigma_v, angle)
-    pattern: Optional[Tuple[float, bool, np.ndarray]] = None  # (period, checks, 2nd colour)
+    pattern: Optional[Tuple[float, bool, np.ndarray]] = None  # (period, checks, 2nd color)
     perspective: Optional[Tuple[float, float, float]] = None  # floor texture (cx, d_ref, k)
     kind: str = "object"  # background, ground, object, thin or near (for tests and previews)
 
@@ -212,9 +212,9 @@ class Layer:
         return inside
 
     def appearance(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """Surface colour at left-image coordinates (the texture is glued to the surface)."""
+        """Surface color at left-image coordinates (the texture is glued to the surface)."""
         if self.texture is None and self.pattern is None:
-            return np.broadcast_to(self.colour, x.shape + (3,)).astype(np.float32)
+            return np.broadcast_to(self.color, x.shape + (3,)).astype(np.float32)
         if self.perspective is not None:
             # Floor coordinates: lateral ∝ x/d and depth ∝ 1/d, at unit scale on the
             # reference (bottom) row; the compression stops at 4x so the horizon is no noise.
@@ -230,7 +230,7 @@ class Layer:
             if checks:
                 wave = wave * np.sin(2 * np.pi / period * v)
             mix = (0.5 + 0.5 * np.tanh(2.0 * wave) / np.tanh(2.0))[..., None]
-            return (self.colour + (other - self.colour) * mix).astype(np.float32)
+            return (self.color + (other - self.color) * mix).astype(np.float32)
         return cv2.remap(self.texture, u, v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT_101)
 
     def highlight_term(self, x: np.ndarray, y: np.ndarray, right_view: bool) -> np.ndarray:
@@ -418,8 +418,8 @@ def _random_ground(rng, config, low, high) -> Layer:
 
 def _random_appearance(rng, config, textures, layer: Layer, height, width,
                        textureless_probability: float) -> Layer:
-    """Attach a texture, a periodic pattern or a flat colour, and view-dependent effects."""
-    layer.colour = rng.uniform(0, 255, size=3).astype(np.float32)
+    """Attach a texture, a periodic pattern or a flat color, and view-dependent effects."""
+    layer.color = rng.uniform(0, 255, size=3).astype(np.float32)
     if rng.random() >= textureless_probability:
         angle = rng.uniform(-np.pi, np.pi)
         if rng.random() < config.periodic_probability:
@@ -504,11 +504,11 @@ def random_scene(rng: np.random.Generator, config: SyntheticConfig,
 
 
 def _render_view(layers, height, width, right_view: bool):
-    """Z-buffer the layers into one view; returns colour, disparity and visible layer index."""
+    """Z-buffer the layers into one view; returns color, disparity and visible layer index."""
     y, x = np.mgrid[0:height, 0:width].astype(np.float64)
     depth = np.full((height, width), -np.inf)
     index = np.full((height, width), -1, dtype=np.int32)
-    colour = np.zeros((height, width, 3), dtype=np.float32)
+    color = np.zeros((height, width, 3), dtype=np.float32)
     for k, layer in enumerate(layers):
         x_left = layer.left_x_from_right(x, y) if right_view else x
         disparity = layer.disparity(x_left, y)
@@ -518,10 +518,10 @@ def _render_view(layers, height, width, right_view: bool):
         shade = layer.appearance(x_left, y)
         shade = shade * (layer.right_gain if right_view else 1.0)
         shade = shade + layer.highlight_term(x, y, right_view)[..., None]
-        colour[front] = shade[front]
+        color[front] = shade[front]
         depth[front] = disparity[front]
         index[front] = k
-    return colour, depth, index
+    return color, depth, index
 
 
 def render(layers: Sequence[Layer], height: int, width: int) -> SyntheticView:

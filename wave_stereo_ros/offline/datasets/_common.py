@@ -63,7 +63,7 @@ def first_existing(folder: Path, names) -> Optional[Path]:
 
 
 def read_rgb(path: Path) -> np.ndarray:
-    """Read an 8-bit (or 16-bit, rescaled) grey or colour image as H×W×3 uint8 RGB."""
+    """Read an 8-bit (or 16-bit, rescaled) grey or color image as H×W×3 uint8 RGB."""
     image = cv2.imread(str(require(path, "image")), cv2.IMREAD_UNCHANGED)
     if image is None:
         raise DatasetError(f"{path}: OpenCV cannot decode this image.")

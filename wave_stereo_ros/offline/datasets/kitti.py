@@ -5,7 +5,7 @@ Layouts (``training/`` or ``testing/``, or the dataset root above them):
 - 2015: ``image_2/``, ``image_3/``, ``disp_occ_0/``, ``disp_noc_0/``, ``calib_cam_to_cam/``
   (``P_rect_02``/``P_rect_03``);
 - 2012: ``colored_0/``, ``colored_1/`` (or grey ``image_0/``, ``image_1/``), ``disp_occ/``,
-  ``disp_noc/``, ``calib/`` (``P0``/``P1``; the colour images are aligned with them).
+  ``disp_noc/``, ``calib/`` (``P0``/``P1``; the color images are aligned with them).
 
 Only ``*_10.png`` frames are read: the ones the ground truth belongs to. The baseline is
 ``(P_left[0,3] − P_right[0,3]) / fx`` in metres.
