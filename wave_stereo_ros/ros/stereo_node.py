@@ -289,7 +289,11 @@ class StereoNode(Node):
             return None
         self._target = construction
         self.engine_state = f'building an engine for {construction}'
-        return threading.Thread(target=self._build_engine, args=(engine_arguments(candidate),),
+        return self._builder_thread(candidate)
+
+    def _builder_thread(self, settings: Dict[str, Any]) -> threading.Thread:
+        """Prepare (not start) the thread that builds an engine from ``settings``."""
+        return threading.Thread(target=self._build_engine, args=(engine_arguments(settings),),
                                 name='stereo_engine_builder', daemon=True)
 
     def _building(self) -> bool:
@@ -391,10 +395,7 @@ class StereoNode(Node):
             self._engine_rebuilds += 1
             failures = self._engine_failures
             self.engine_state = f'rebuilding the engine after {failures} failures in a row'
-            self._builder = threading.Thread(
-                target=self._build_engine,
-                args=(engine_arguments({**self._settings, **self._serving}),),
-                name='stereo_engine_builder', daemon=True)
+            self._builder = self._builder_thread({**self._settings, **self._serving})
             self._builder.start()
         self.get_logger().error(
             f'the engine {describe_engine(self._engine)} failed {failures} times in a row '
