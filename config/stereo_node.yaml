@@ -15,6 +15,8 @@
     network_scale: 1.0        # 0.05..1: run the network on the pair scaled by this
     scale_upsampling: "bilinear"          # or "guided" (edge-aware, by the left image)
     engine_failures_before_rebuild: 3     # 1..1000 failed frames in a row: ERROR, rebuild the engine
+    warmup_width: 0           # camera size to export/compile for at start-up (0, 0: first frame)
+    warmup_height: 0
 
     # Input synchronization and QoS.
     approximate_sync: false

@@ -14,7 +14,10 @@ from helpers.bags import write_shifted_pair_bag
 
 from wave_stereo_ros.inference import capabilities
 from wave_stereo_ros.machine import cpu_name
+from wave_stereo_ros.offline.parameters_file import read_parameters_file
 from wave_stereo_ros.pipeline.bagio import open_reader
+from wave_stereo_ros.settings import DEFAULTS
+from wave_stereo_ros.share import share_file
 from wave_stereo_ros.tools import backend_benchmark, engine_benchmark, replay_benchmark
 
 NUMBER = r"(-?\d+(?:\.\d+)?)"
@@ -109,7 +112,7 @@ def test_backend_benchmark_table_has_a_row_per_configuration(tmp_path, capsys, m
     # The reference row compared with itself: identical disparity.
     assert cell["vs_torch_fp32"] == {"max": 0.0, "mean": 0.0, "within_0.1": 100.0,
                                      "within_1": 100.0}
-    assert cells[4:] == ["0", "0", "100.00", "100.00"]
+    assert cells[4:] == ["0", "0", "100.00", "100.00", "torch fp32 on cpu, network 64x96"]
 
 
 def test_the_deprecated_benchmark_name_says_so_and_runs_the_backend_benchmark(capsys,
@@ -231,3 +234,32 @@ def test_cpu_name_gives_the_model_and_the_usable_cores():
     assert cores == f"{len(os.sched_getaffinity(0))} cores"
     with open("/proc/cpuinfo") as cpuinfo:  # Linux, as CI and the robots run
         assert f"model name\t: {model}\n" in cpuinfo.read()
+
+
+def test_backend_benchmark_runs_the_profiles_and_sgbm_in_the_same_rounds(tmp_path, capsys):
+    # The real-time profile (config/realtime.yaml: compact weights, its scale and iterations),
+    # OpenCV SGBM (its 128 disparities need a wide image) and torch fp32 at the default
+    # iterations, interleaved; then the ratios.
+    table_json = tmp_path / "table.json"
+    assert backend_benchmark.main([
+        "--configs", "torch:fp32", "realtime", "sgbm", "--sizes", "64x256", "--iterations",
+        str(DEFAULTS["iterations"]), "--rounds", "1", "--repeats", "1", "--threads", "1",
+        "--device", "cpu", "--cache-dir", str(tmp_path / "cache"), "--worker-timeout",
+        "300", "--json", str(table_json)]) == 0
+    printed = capsys.readouterr().out
+    rows = {line.strip("| ").split(" | ")[0]: line.strip("| ").split(" | ")
+            for line in printed.splitlines() if line.startswith("| ")}
+    realtime = read_parameters_file(share_file("config/realtime.yaml"))
+    assert rows["realtime"][1] == str(realtime["iterations"]) and rows["sgbm"][1] == "–"
+    scaled = "x".join(str(round(n * realtime["network_scale"])) for n in (64, 256))
+    assert re.fullmatch(rf"openvino (fp32|bf16) on openvino:CPU, network {scaled}",
+                        rows["realtime"][-1]), rows["realtime"]
+    assert rows["sgbm"][-1] == "OpenCV StereoSGBM (sgbm_comparison)"
+    assert rows["torch:fp32"][-1] == "torch fp32 on cpu, network 64x256"
+    medians = {row["config"]: row["sizes"]["64x256"]["median_ms"]
+               for row in json.loads(table_json.read_text())}
+    assert all(ms > 0 for ms in medians.values()), medians
+    full, mine, sgbm = medians["torch:fp32"], medians["realtime"], medians["sgbm"]
+    assert (f"64x256: realtime takes 1/{full / mine:.1f} of torch:fp32 at "
+            f"{DEFAULTS['iterations']} iterations") in printed
+    assert f"64x256: realtime takes {mine / sgbm:.1f}x the time of SGBM" in printed

@@ -350,6 +350,26 @@ def test_bundled_sample_reproduces_the_model_cards_side_by_side_scores(tmp_path,
     assert network["bad1"] <= 40.0 and network["bad3"] <= 15.0 and network["epe"] <= 2.5, network
 
 
+def test_the_realtime_profile_reproduces_the_compact_model_cards_scores(tmp_path, capsys):
+    # config/realtime.yaml's settings (compact weights, scale, iterations, backend auto), fp32
+    # pinned so that an AMX machine (auto: bf16) reproduces the card's AVX2 numbers too.
+    package = Path(evaluate.__file__).parents[1]
+    shipped = json.loads((package / "weights" / "compact_metrics.json").read_text())["motorcycle"]
+    realtime = package.parent / "config" / "realtime.yaml"
+    scores_path = tmp_path / "scores.json"
+    assert evaluate.main(["--bundled-sample", "--params-file", str(realtime), "--precision",
+                          "fp32", "--json", str(scores_path)]) == 0
+    printed = capsys.readouterr()
+    assert "weights=compact" in printed.out and "network_scale=0.75" in printed.out
+    assert "evaluate: engine on openvino:CPU (fp32) [backend auto: openvino" in printed.err
+    scores = json.loads(scores_path.read_text())
+    network, = scores["wave_stereo"]
+    assert network["iterations"] == shipped["wave_stereo"][0]["iterations"] == 3
+    for key in ("bad1", "bad2", "bad3", "epe"):
+        assert network[key] == pytest.approx(shipped["wave_stereo"][0][key], abs=0.1), key
+    assert network["bad3"] < scores["sgbm"]["bad3"], "the compact weights must beat SGBM's bad-3"
+
+
 def test_bundled_sample_and_a_results_bag_exclude_each_other(tmp_path, capsys):
     for argv in (["--bundled-sample", str(tmp_path)], []):
         with pytest.raises(SystemExit) as stop:
@@ -370,3 +390,13 @@ def test_evaluate_help_and_bag_scoring_do_not_load_torch():
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                             timeout=120)
     assert result.stdout.strip() == "[]", result.stdout + result.stderr
+
+
+def test_a_result_file_whose_writer_raises_leaves_nothing_behind(tmp_path):
+    # _written has no public form: the drawing code that could raise runs inside it.
+    target = tmp_path / "per_frame_error.png"
+    with pytest.raises(ValueError, match="drawing failed"):
+        with evaluate._written(target) as partial:
+            partial.write_bytes(b"half a png")
+            raise ValueError("drawing failed")
+    assert list(tmp_path.iterdir()) == []

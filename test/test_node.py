@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticStatus
+from helpers.engines import StubFactory
 from helpers.node_harness import RELIABLE, SYNCHRONIZERS, TIMEOUT, Harness, synchronizer
 from helpers.rclpy_harness import wait_until
 from helpers.stereo_messages import (
@@ -195,6 +196,50 @@ def test_a_failed_engine_build_keeps_the_old_engine_and_sets_the_parameter_back(
     stamp, _ = harness.frame()
     assert harness.sink.wait_stamped('stereo_node/inference_info', stamp).device == 'stub'
     assert len(harness.factory.engines) == engines and serving.frames > frames  # it served
+
+
+class WarmUpFailures(StubFactory):
+    """StubFactory whose engines fail every inference while ``failing`` is set."""
+
+    failing = False
+
+    def __call__(self, **arguments):
+        engine = super().__call__(**arguments)
+        if self.failing:
+            engine.error = RuntimeError('injected: out of memory')
+        return engine
+
+
+def test_each_engine_is_warmed_up_at_the_camera_size_before_it_serves():
+    factory = WarmUpFailures()
+    harness = Harness(factory, namespace='/warm', reliable_qos=True,
+                      max_disparity=MAX_DISPARITY, warmup_width=96, warmup_height=40)
+    try:
+        first = factory.current
+        wait_until(lambda: first.sizes == [(40, 96)], what='the start-up warm-up')
+        harness.frame()
+        assert first.sizes == [(40, 96), (HEIGHT, WIDTH)]
+        harness.set_ok(precision='bf16')  # a new engine: warmed up before it is swapped in
+        wait_until(lambda: harness.node.engine_state == 'ready', what='the bf16 engine')
+        second = factory.current
+        assert second is not first and second.sizes == [(40, 96)]
+        stamp, _ = harness.frame()
+        assert harness.sink.wait_stamped('stereo_node/inference_info', stamp).precision == 'bf16'
+        assert second.sizes == [(40, 96), (HEIGHT, WIDTH)]
+        refused = harness.set(warmup_width=0)[0]
+        assert not refused.successful
+        assert 'warmup_width (0) and warmup_height (40)' in refused.reason
+        # An engine whose warm-up fails is not swapped in; the previous one keeps serving.
+        factory.failing = True
+        harness.set_ok(precision='fp32')
+        wait_until(lambda: harness.get('precision') == 'bf16', what='precision to be set back')
+        status = harness.sink.diagnostics(lambda v: 'build failed' in v['engine_state'])
+        assert 'warm-up at 96x40 failed (RuntimeError: injected: out of memory)' in (
+            status['engine_state'])
+        stamp, _ = harness.frame()
+        assert harness.sink.wait_stamped('stereo_node/inference_info', stamp).precision == 'bf16'
+    finally:
+        harness.close()
 
 
 def test_parameters_return_while_an_inference_is_running(harness):

@@ -7,12 +7,14 @@ import pytest
 import rclpy
 import yaml
 
+from wave_stereo_ros.offline.parameters_file import flatten
 from wave_stereo_ros.ros.parameters import PARAMETER_DEFAULTS, PARAMETERS
 from wave_stereo_ros.ros.stereo_inputs import INPUTS
 from wave_stereo_ros.ros.stereo_node import StereoNode
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / 'config' / 'stereo_node.yaml'
+REALTIME = REPO / 'config' / 'realtime.yaml'
 LAUNCH = REPO / 'launch' / 'stereo.launch.py'
 
 
@@ -23,16 +25,6 @@ class InertEngine:
 
     def __init__(self, **arguments):
         self.arguments = arguments
-
-
-def flatten(tree, prefix=''):
-    flat = {}
-    for key, value in tree.items():
-        if isinstance(value, dict):
-            flat.update(flatten(value, f'{prefix}{key}.'))
-        else:
-            flat[f'{prefix}{key}'] = value
-    return flat
 
 
 def yaml_parameters(path=CONFIG):
@@ -85,6 +77,22 @@ def test_rcl_applies_the_yaml_to_the_node_in_a_namespace(tmp_path):
         rclpy.try_shutdown(context=context)
 
 
+def test_the_realtime_file_applies_over_the_defaults_and_reaches_the_engine():
+    context, node, engines = start_node(['--params-file', str(CONFIG),
+                                         '--params-file', str(REALTIME)])
+    try:
+        realtime = yaml_parameters(REALTIME)
+        assert realtime['weights'] == 'compact' and set(realtime) < set(PARAMETER_DEFAULTS)
+        for name, value in realtime.items():
+            assert node.get_parameter(name).value == value, name
+        assert node.get_parameter('max_disparity').value == PARAMETER_DEFAULTS['max_disparity']
+        profile = ('weights', 'network_scale', 'iterations')
+        assert {k: engines[0].arguments[k] for k in profile} == {k: realtime[k] for k in profile}
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
 def test_inconsistent_yaml_values_stop_the_start(tmp_path):
     edited = tmp_path / 'edited.yaml'
     edited.write_text(CONFIG.read_text().replace('min_depth: 0.0', 'min_depth: 200.0'))
@@ -120,4 +128,5 @@ def test_launch_description_builds_when_launch_ros_is_installed():
 def test_install_has_the_yaml_and_launch_file(package_prefix):
     share = package_prefix / 'share' / 'wave_stereo_ros'
     assert (share / 'config' / 'stereo_node.yaml').read_text() == CONFIG.read_text()
+    assert (share / 'config' / 'realtime.yaml').read_text() == REALTIME.read_text()
     assert (share / 'launch' / 'stereo.launch.py').read_text() == LAUNCH.read_text()

@@ -83,7 +83,8 @@ def test_parameter_table_matches_the_issue_list():
     assert [spec.name for spec in PARAMETERS] == [
         'weights', 'device', 'precision', 'backend', 'backend_device', 'iterations',
         'max_disparity', 'pgcp_every', 'upsample_mode', 'network_scale', 'scale_upsampling',
-        'engine_failures_before_rebuild', 'approximate_sync', 'slop', 'queue_size',
+        'engine_failures_before_rebuild', 'warmup_width', 'warmup_height', 'approximate_sync',
+        'slop', 'queue_size',
         'future_stamp_tolerance', 'reliable_qos', 'image_transport',
         'publish_point_cloud', 'point_cloud.use_color', 'point_cloud.min_depth',
         'point_cloud.max_depth', 'point_cloud.decimation', 'depth.encoding',

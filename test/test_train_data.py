@@ -1,5 +1,7 @@
 """Dataset mixing through the offline readers, export of default weights, the SGBM baseline."""
 
+from pathlib import Path
+
 import cv2
 import numpy as np
 import pytest
@@ -10,7 +12,7 @@ from wave_stereo_ros.model import WaveStereo, WaveStereoConfig, read_checkpoint,
 from wave_stereo_ros.offline.pfm import write_pfm
 from wave_stereo_ros.offline.sample import load_motorcycle
 from wave_stereo_ros.offline.sgbm_comparison import score_with_holes_as_zero, sgbm_disparity
-from wave_stereo_ros.tools.export_default import export_weights, model_card
+from wave_stereo_ros.tools.export_default import card_paths, export_weights, model_card
 from wave_stereo_ros.training.augment import AugmentConfig
 from wave_stereo_ros.training.data import TrainingMixture, build_source, parse_source_spec
 
@@ -82,6 +84,19 @@ def test_export_writes_small_fp16_weights_the_engine_loads(tmp_path):
     scores["wave_stereo"][0]["bad3"] = 20.0
     card = model_card(record, scores, [], [])
     assert "These weights beat the SGBM bad-3 bar." in card and "do not reach" not in card
+    assert "from random initialisation" in card
+    compact = {**record, "variant": "compact",
+               "lineage": [{"variant": "full", "tensors_copied": 500, "tensors_sliced": 111}]}
+    card = model_card(compact, scores, [], [], "compact", Path("config/realtime.yaml"),
+                      {"network_scale": 0.75, "iterations": 3})
+    assert card.startswith("# WAVE-Stereo compact weights (`compact.pth`)")
+    assert "starting from the full variant's weights: 500 tensors the two share copied, " \
+           "111 narrower ones" in card
+    assert "evaluate --bundled-sample --params-file config/realtime.yaml`" in card
+    assert "runs as config/realtime.yaml sets it (network_scale 0.75, iterations 3)" in card
+    assert card_paths(Path("w/compact.pth")) == (Path("w/COMPACT_MODEL_CARD.md"),
+                                                 Path("w/compact_metrics.json"))
+    assert card_paths(Path("w/default.pth")) == (Path("w/MODEL_CARD.md"), Path("w/metrics.json"))
 
 
 def test_sgbm_baseline_reproduces_the_issue_reference():

@@ -72,18 +72,28 @@ def test_a_compact_checkpoint_loads_as_compact_without_flags(tmp_path):
     assert all(torch.equal(v, state[k]) for k, v in compact.state_dict().items())
 
 
-def test_load_matching_copies_what_the_variants_share_and_keeps_the_rest(tmp_path):
+def test_load_matching_copies_shared_tensors_slices_narrower_ones_and_keeps_the_rest(tmp_path):
     full = fill_deterministic(WaveStereo(), seed=3)
     save_checkpoint(tmp_path / "full.pth", full)
     compact = WaveStereo(variant_config("compact"))
     before = {k: v.clone() for k, v in compact.state_dict().items()}
-    copied, fresh = load_matching(compact, tmp_path / "full.pth")
+    copied, sliced, fresh = load_matching(compact, tmp_path / "full.pth")
     after, source = compact.state_dict(), full.state_dict()
     same = [k for k in after if k in source and source[k].shape == after[k].shape]
-    assert copied == len(same) and fresh == len(after) - copied and fresh > 0
+    narrower = [k for k in after if k in source and k not in same
+                and source[k].dim() == after[k].dim()
+                and all(s >= a for s, a in zip(source[k].shape, after[k].shape))]
+    assert copied == len(same) and sliced == len(narrower) > 0
+    assert fresh == len(after) - copied - sliced
     assert all(torch.equal(after[k], source[k]) for k in same)
-    assert all(torch.equal(after[k], before[k]) for k in after if k not in same)
+    for k in narrower:
+        assert torch.equal(after[k], source[k][tuple(slice(0, n) for n in after[k].shape)]), k
+    assert all(torch.equal(after[k], before[k]) for k in after
+               if k not in same and k not in narrower)
     assert torch.equal(after["backbone.conv_stem.weight"], source["backbone.conv_stem.weight"])
+    gru = "update_block.gru.convz.weight"
+    if gru in after:
+        assert torch.equal(after[gru], source[gru][:24, :after[gru].shape[1]])
     torch.save({"state_dict": {"unrelated": torch.zeros(2)}}, tmp_path / "other.pth")
     with pytest.raises(CheckpointError, match="other.pth shares no tensor"):
         load_matching(compact, tmp_path / "other.pth")
@@ -98,10 +108,11 @@ def test_training_a_compact_run_from_full_weights_records_the_variant(tmp_path, 
         "--workers", "0", "--threads", "1", "--device", "cpu", "--steps", "1",
         "--variant", "compact", "--init-weights", str(tmp_path / "full.pth")]))
     printed = capsys.readouterr().out
-    assert "compact variant:" in printed and "copied from the full weights" in printed
+    assert "compact variant: from the full weights" in printed and "tensors copied" in printed
     model, meta = model_from_checkpoint(out / "last.pth")
     assert model.config.variant == "compact" and meta["args"]["variant"] == "compact"
     assert meta["lineage"][-1]["variant"] == "full" and meta["lineage"][-1]["tensors_copied"] > 0
+    assert meta["lineage"][-1]["tensors_sliced"] > 0
     # The cost aggregation started from the full weights (one step at lr ~0 barely moves it).
     delta = (model.cost_agg.conv0[0].pwconv[0].weight
              - full.cost_agg.conv0[0].pwconv[0].weight).abs().max()

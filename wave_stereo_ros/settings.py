@@ -135,6 +135,11 @@ NODE = (
     Setting("engine_failures_before_rebuild", 3, "Failed inferences in a row after which "
             "/diagnostics reports ERROR and the engine is rebuilt with the same settings.",
             limits=(1, 1000)),
+    Setting("warmup_width", 0, "Camera width (with warmup_height) to export and compile the "
+            "network for at start-up and after each engine build, so that no camera frame "
+            "waits for it; 0: the first frame of each size does it.", limits=(0, 8192)),
+    Setting("warmup_height", 0, "Camera height for the warm-up (see warmup_width); 0: none.",
+            limits=(0, 8192)),
     Setting("approximate_sync", False,
             "Pair inputs whose stamps differ by less than slop instead of exactly."),
     Setting("reliable_qos", False,

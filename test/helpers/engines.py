@@ -77,6 +77,7 @@ class StubEngine:
         self.confidence = None  # a test-chosen confidence map replaces the computed one
         self.crop_result = False  # misbehave: return results one row short
         self.frames = 0
+        self.sizes = []  # (height, width) of every pair it was given, warm-ups too
 
     def configure(self, **settings):
         if settings.get('upsample_mode', 'standard') not in ('standard', 'consistency_guided'):
@@ -85,6 +86,7 @@ class StubEngine:
 
     def infer(self, left, right, color_order='rgb'):
         assert color_order == 'rgb' and left.dtype == np.uint8 and left.shape[2] == 3
+        self.sizes.append(left.shape[:2])
         if self.error is not None:
             raise self.error
         self.inferring = True

@@ -101,21 +101,32 @@ def load_state(model: nn.Module, state: Mapping[str, torch.Tensor], source, stri
     model.load_state_dict(cast, strict=strict)
 
 
-def load_matching(model: nn.Module, path) -> Tuple[int, int]:
-    """Copy the tensors of ``path`` whose name and shape ``model`` shares; keep the rest.
+def load_matching(model: nn.Module, path) -> Tuple[int, int, int]:
+    """Start ``model`` from the weights of a wider variant in ``path``, tensor by tensor.
 
-    This is how a differently sized variant starts from another's weights (the compact
-    network takes the full one's backbone and cost aggregation). Returns (tensors copied,
-    tensors of the model left as they were).
+    A tensor that ``model`` shares by name and shape is copied. One that has the same name and
+    is narrower in some dimensions takes the leading slice of the wider one ("weight
+    selection", Xu et al., ICLR 2024: a small network trains faster from selected weights
+    than from random ones). Everything else keeps its initialisation. This is how the compact
+    network starts from the full one. Returns (tensors copied, sliced, left as they were).
     """
     state, _ = read_checkpoint(path)
     own = model.state_dict()
-    shared = {k: state[k] for k in own if k in state and state[k].shape == own[k].shape}
-    if not shared:
+    copied, sliced = {}, {}
+    for name, mine in own.items():
+        theirs = state.get(name)
+        if theirs is None or theirs.dim() != mine.dim():
+            continue
+        if theirs.shape == mine.shape:
+            copied[name] = theirs
+        elif all(t >= m for t, m in zip(theirs.shape, mine.shape)):
+            sliced[name] = theirs[tuple(slice(0, m) for m in mine.shape)]
+    if not copied and not sliced:
         raise CheckpointError(f"checkpoint {path} shares no tensor (name and shape) with "
                               f"{type(model).__name__}")
-    model.load_state_dict({k: v.to(own[k].dtype) for k, v in shared.items()}, strict=False)
-    return len(shared), len(own) - len(shared)
+    model.load_state_dict({k: v.to(own[k].dtype) for k, v in {**copied, **sliced}.items()},
+                          strict=False)
+    return len(copied), len(sliced), len(own) - len(copied) - len(sliced)
 
 
 def load_checkpoint(model: nn.Module, path, strict: bool = True) -> Dict[str, Any]:

@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 from ..settings import DEFAULTS, ENGINE, SETTINGS, add_arguments, argument_type, chosen
+from .parameters_file import add_parameters_file_argument
 
 _OWN = ("iterations",)
 """Engine settings this group words itself: several iteration counts, one row each."""
@@ -25,6 +26,7 @@ def add_sample_arguments(parser) -> None:
                         default=[DEFAULTS["iterations"]],
                         help="GRU iterations at inference (several: one row each)")
     add_arguments(sample, ENGINE, skip=_OWN)  # --weights: the checkpoint to score
+    add_parameters_file_argument(sample)
     sample.add_argument("--json", type=Path, default=None, help="also write the scores here")
 
 
@@ -38,6 +40,9 @@ def compare_on_bundled_sample(args) -> int:
     except (ValueError, RuntimeError) as error:
         print(f"evaluate: {error}", file=sys.stderr)
         return 1
+    first = scores["wave_stereo"][0]
+    print(f"evaluate: engine on {first['device']} ({first['precision']})"
+          + (f" [{first['runtime_choice']}]" if first["runtime_choice"] else ""), file=sys.stderr)
     print("Middlebury 2014 Motorcycle, 500x741, all pixels with ground truth, holes = 0")
     print(format_table(scores))
     if args.json is not None:

@@ -55,6 +55,7 @@ from .bundled_sample import add_sample_arguments, compare_on_bundled_sample
 from .dataset_to_bag import GT_DISPARITY, GT_NONOCC, GT_SCENE
 from .datasets import FORMATS, DatasetError, find_scenes
 from .metrics import ErrorCounts, error_counts, total
+from .parameters_file import parse_with_parameters_file
 from .visualize import (
     ERROR_SCALE_PX,
     colorize_disparity,
@@ -359,8 +360,8 @@ def evaluate(results_bag, output_dir, options: EvaluationOptions) -> dict:
 def _written(path: Path):
     """Yield a temporary path that becomes ``path`` once written; say which file failed.
 
-    A failed write (a full disk, a read-only folder) removes the temporary file, so no
-    half-written result is ever left under the real name.
+    A failed write (a full disk, a read-only folder, or the writer itself raising) removes
+    the temporary file, so no half-written result is ever left, under either name.
     """
     partial = path.with_name(f".{path.stem}.partial{path.suffix}")  # keeps the format known
     try:
@@ -372,6 +373,9 @@ def _written(path: Path):
         partial.unlink(missing_ok=True)
         raise EvaluationError(f"cannot write {path}: {error.strerror or error}; free space "
                               "there or choose another --output folder.") from None
+    except BaseException:
+        partial.unlink(missing_ok=True)
+        raise
 
 
 def _row(score: FrameScore) -> dict:
@@ -468,7 +472,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     """Entry point of the ``evaluate`` executable."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parse_with_parameters_file(parser, argv)
     if args.bundled_sample:
         if args.results_bag:
             parser.error("give either RESULTS_BAG or --bundled-sample, not both")

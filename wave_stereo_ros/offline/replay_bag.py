@@ -54,6 +54,7 @@ from ..settings import (
     add_arguments,
     chosen,
 )
+from .parameters_file import add_parameters_file_argument, parse_with_parameters_file
 
 DEFAULT_OUTPUT = OutputSettings(depth=True, confidence=True)
 """What a replay writes unless told otherwise: the node's outputs but disparity/color."""
@@ -378,6 +379,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("input_bag", help="rosbag2 folder with rectified pairs and camera_infos")
     parser.add_argument("output_bag", help="new rosbag2 folder for the results")
     engine = parser.add_argument_group("engine")
+    add_parameters_file_argument(engine)
     add_arguments(engine, ENGINE)
     engine.add_argument("--allow-random-weights", action="store_true",
                         help="run untrained weights when none exist (numbers are meaningless)")
@@ -436,7 +438,7 @@ def main(argv=None) -> int:
     Exits 0 when done, 1 on an error, 3 (TRUNCATED_INPUT_STATUS) when the input was cut
     off and everything before the cut was replayed, 130 on Ctrl-C.
     """
-    args = build_parser().parse_args(argv)
+    args = parse_with_parameters_file(build_parser(), argv)
     try:
         options = options_from_args(args)
         engine = build_engine(args)

@@ -60,7 +60,9 @@ def compare(weights: str = DEFAULTS["weights"],
         result = engine.infer(sample.left_rgb, sample.right_rgb)
         rows.append({**score_with_holes_as_zero(result.disparity, sample.disparity),
                      "seconds": time.perf_counter() - started, "iterations": count,
-                     "device": engine.device, "weights": str(weights or "bundled default")})
+                     "device": engine.device, "precision": engine.precision,
+                     "runtime_choice": engine.runtime_choice,
+                     "weights": str(weights or "bundled default")})
     started = time.perf_counter()
     sgbm = sgbm_disparity(sample.left_rgb, sample.right_rgb)
     sgbm_seconds = time.perf_counter() - started

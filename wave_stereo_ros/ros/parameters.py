@@ -51,6 +51,7 @@ class ParameterSpec:
 
 PARAMETERS = tuple(ParameterSpec.of(setting) for setting in (
     *settings.ENGINE, SETTINGS['engine_failures_before_rebuild'],
+    SETTINGS['warmup_width'], SETTINGS['warmup_height'],
     SETTINGS['approximate_sync'], *settings.SYNC, SETTINGS['reliable_qos'],
     SETTINGS['image_transport'],
     SETTINGS['publish_point_cloud'], SETTINGS['point_cloud.use_color'], *settings.OUTPUT))
@@ -78,6 +79,10 @@ def cross_check(values: Mapping[str, Any]) -> Optional[str]:
         problem = spec.choices and choice_problem(spec.name, spec.choices, values[spec.name])
         if problem:
             return problem
+    width, height = values['warmup_width'], values['warmup_height']
+    if (width == 0) != (height == 0):
+        return (f'warmup_width ({width}) and warmup_height ({height}) must both be the '
+                "camera's size, or both 0 for no warm-up")
     near, far = values['point_cloud.min_depth'], values['point_cloud.max_depth']
     if not near < far:
         return (f'point_cloud.min_depth ({near}) must be smaller than '

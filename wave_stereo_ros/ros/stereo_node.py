@@ -44,6 +44,7 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any, Callable, Dict, Optional
 
+import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
@@ -318,6 +319,7 @@ class StereoNode(Node):
             engine = self._engine_factory(**arguments)
             # Run-time settings changed while it was being built apply to it too.
             engine.configure(**{name: self._settings[name] for name in ENGINE_SETTINGS})
+            self._warm_up(engine)
         except Exception as error:  # a bad weights file, an unavailable device, ...
             restore = [Parameter(name, value=value) for name, value in serving.items()
                        if self._settings[name] != value]
@@ -336,10 +338,41 @@ class StereoNode(Node):
         self.engine_state = 'ready'
         self.get_logger().info(f'engine rebuilt: {describe_engine(engine)}')
 
+    def _warm_up(self, engine) -> None:
+        """Run one blank pair at warmup_width x warmup_height, if set, before real frames.
+
+        The first frame of a size exports and compiles the network (seconds on OpenVINO and
+        ONNX Runtime), which a camera frame should not wait for. Raises RuntimeError naming
+        the size when that inference fails.
+        """
+        width, height = self._settings['warmup_width'], self._settings['warmup_height']
+        if not width:
+            return
+        self.get_logger().info(
+            f'warming up at {width}x{height} (warmup_width, warmup_height): the first pair of a '
+            'size exports and compiles the network, which takes seconds once')
+        blank = np.zeros((height, width, 3), np.uint8)
+        started = time.perf_counter()
+        try:
+            engine.infer(blank, blank, color_order='rgb')
+        except Exception as error:
+            raise RuntimeError(f'the warm-up at {width}x{height} failed '
+                               f'({type(error).__name__}: {error})') from error
+        self.get_logger().info(
+            f'warmed up at {width}x{height} in {time.perf_counter() - started:.1f} s')
+
     # Workers ----------------------------------------------------------------------------
 
     def _infer_frames(self):
-        """Inference thread: decode and infer each set, hand the result to the output thread."""
+        """Inference thread: decode and infer each set, hand the result to the output thread.
+
+        It warms the start-up engine first; sets that arrive meanwhile wait in the slot (the
+        newest one) and are counted as dropped.
+        """
+        try:
+            self._warm_up(self._engine)
+        except Exception as error:  # the first frame of that size tries again
+            self.get_logger().warning(f'{error}; the first frame of that size builds it instead')
         while (item := self._slot.take()) is not None:
             try:
                 inferred = self._infer(*item)

@@ -1,13 +1,18 @@
-"""Turn a training run into the bundled default weights and their model card.
+"""Turn a training run into bundled weights and their model card.
 
-``python -m wave_stereo_ros.tools.export_default --run runs/default``
+``python -m wave_stereo_ros.tools.export_default --run runs/default``, or for the compact
+variant ``... --run runs/compact --out wave_stereo_ros/weights/compact.pth --params-file
+config/realtime.yaml``:
 
 1. reads the run's latest resumable checkpoint (``RUN/last.pth``, or ``--checkpoint``);
-2. writes ``wave_stereo_ros/weights/default.pth``: fp16 state_dict + config via the model's
-   ``save_checkpoint``, plus a ``training`` record (steps, seed, data, wall time);
+2. writes the weights (default ``wave_stereo_ros/weights/default.pth``): fp16 state_dict +
+   config via the model's ``save_checkpoint``, plus a ``training`` record (steps, seed, data,
+   wall time);
 3. scores it against OpenCV StereoSGBM on the held-out Motorcycle pair, as
-   ``evaluate --bundled-sample`` does;
-4. writes ``MODEL_CARD.md`` beside it from the run's logs and those scores.
+   ``evaluate --bundled-sample`` does, with the engine settings of ``--params-file`` (the
+   profile the weights ship for) where given;
+4. writes the model card and metrics beside it from the run's logs and those scores
+   (:func:`card_paths`).
 
 A later session continues training from the committed file with
 ``train --init-weights wave_stereo_ros/weights/default.pth`` (a warm restart: new optimiser
@@ -26,8 +31,9 @@ import torch
 
 from ..inference import DEFAULT_WEIGHTS
 from ..model import CheckpointError, model_from_checkpoint, save_checkpoint
+from ..offline.parameters_file import ParametersFileError, read_parameters_file
 from ..offline.sgbm_comparison import compare, format_table
-from ..settings import DEFAULTS
+from ..settings import DEFAULTS, ENGINE
 from ..training.train import LAST_CHECKPOINT
 
 MAX_BYTES = 16 * 1024 * 1024
@@ -52,12 +58,33 @@ def export_weights(checkpoint: Path, out: Path, hardware: str) -> Dict:
     }
     record["dataset"] = record.get("dataset") or ["synthetic"]
     record["lineage"] = list(meta.get("lineage", []))
+    record["variant"] = model.config.variant
     save_checkpoint(out, model, dtype=torch.float16, training=record)
     size = out.stat().st_size
     if size > MAX_BYTES:
         raise ValueError(f"{out} is {size / 2**20:.1f} MiB, over the 16 MiB package limit")
     record["file_mib"] = size / 2**20
     return record
+
+
+def card_paths(weights: Path):
+    """Return the model card and metrics paths of a weights file.
+
+    ``default.pth`` has ``MODEL_CARD.md`` and ``metrics.json``; ``compact.pth`` has
+    ``COMPACT_MODEL_CARD.md`` and ``compact_metrics.json``.
+    """
+    if weights.stem == "default":
+        return weights.with_name("MODEL_CARD.md"), weights.with_name("metrics.json")
+    return (weights.with_name(f"{weights.stem.upper()}_MODEL_CARD.md"),
+            weights.with_name(f"{weights.stem}_metrics.json"))
+
+
+def profile_settings(path: Optional[Path]) -> Dict:
+    """Return a parameter file's engine settings but the weights (those are being exported)."""
+    if path is None:
+        return {}
+    names = {setting.name for setting in ENGINE} - {"weights"}
+    return {k: v for k, v in read_parameters_file(path).items() if k in names}
 
 
 def read_csv(path: Path) -> List[Dict[str, float]]:
@@ -68,8 +95,9 @@ def read_csv(path: Path) -> List[Dict[str, float]]:
         return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(handle)]
 
 
-def model_card(record: Dict, scores: Dict, train_rows, val_rows) -> str:
-    """Compose MODEL_CARD.md: what the weights are, how they were made, how good they are."""
+def model_card(record: Dict, scores: Dict, train_rows, val_rows, name: str = "default",
+               profile: Optional[Path] = None, settings: Optional[Dict] = None) -> str:
+    """Compose the model card: what the weights are, how they were made, how good they are."""
     recent = train_rows[-5:]
     def mean(key):
         return sum(r[key] for r in recent) / len(recent) if recent else float("nan")
@@ -79,11 +107,18 @@ def model_card(record: Dict, scores: Dict, train_rows, val_rows) -> str:
     crops = f"crop {crop[0]}×{crop[1]}" + (
         f" ({final_crop[0]}×{final_crop[1]} from step {record['final_crop_from']})"
         if final_crop else "")
+    parent = record["lineage"][-1] if record["lineage"] else {}
+    inherited = parent.get("variant") not in (None, record.get("variant"))
+    start = ("from random initialisation" if not inherited else
+             f"as the {record['variant']} variant (`model/variants.py`), starting from the "
+             f"{parent['variant']} variant's weights: {parent.get('tensors_copied', 0)} tensors "
+             f"the two share copied, {parent.get('tensors_sliced', 0)} narrower ones taken as "
+             "the leading slices of the wider ones (weight selection)")
     lines = [
-        "# WAVE-Stereo default weights (`default.pth`)",
+        f"# WAVE-Stereo {name} weights (`{name}.pth`)",
         "",
-        "Trained by this package's own pipeline (`wave_stereo_ros.training.train`) from random "
-        "initialisation, on the procedural synthetic dataset only (`training/synthetic.py`: "
+        f"Trained by this package's own pipeline (`wave_stereo_ros.training.train`) {start}, "
+        "on the procedural synthetic dataset only (`training/synthetic.py`: "
         "layers textured with scikit-image sample photographs, and from phase 7 on also "
         "slanted floors, thin bars, curved surfaces, periodic and untextured regions, near "
         "objects and camera effects; no download). The Middlebury Motorcycle pair was never "
@@ -121,12 +156,16 @@ def model_card(record: Dict, scores: Dict, train_rows, val_rows) -> str:
         "Middlebury 2014 Motorcycle as bundled with scikit-image (500×741), every pixel with "
         "ground truth, holes scored as disparity 0 (the convention of the SGBM reference, "
         "bad-3 24.6 %, EPE 6.10 px). Reproduce with "
-        "`ros2 run wave_stereo_ros evaluate --bundled-sample`.",
+        f"`ros2 run wave_stereo_ros evaluate --bundled-sample"
+        f"{f' --params-file {profile}' if profile else ''}`.",
         "",
         format_table(scores),
         "",
-        f"The engine's default is {scores['wave_stereo'][0]['iterations']} iterations "
-        "(first row), which decides the bar.",
+        (f"The engine's default is {scores['wave_stereo'][0]['iterations']} iterations "
+         "(first row), which decides the bar." if not profile else
+         f"The first row runs as {profile} sets it ("
+         + ", ".join(f"{k} {v}" for k, v in (settings or {}).items())
+         + "), which decides the bar."),
         "",
         ("These weights beat the SGBM bad-3 bar." if beats else
          "**These weights do not reach the SGBM bad-3 bar.** They come from a short CPU run; "
@@ -137,7 +176,7 @@ def model_card(record: Dict, scores: Dict, train_rows, val_rows) -> str:
         "## Continuing training",
         "",
         "`python -m wave_stereo_ros.training.train --init-weights "
-        "wave_stereo_ros/weights/default.pth --out runs/next ...` continues from these weights "
+        f"wave_stereo_ros/weights/{name}.pth --out runs/next ...` continues from these weights "
         "(new optimiser and schedule).",
         "",
     ]
@@ -156,24 +195,30 @@ def main(argv: Optional[List[str]] = None) -> int:
     parser.add_argument("--hardware", default=f"{platform.processor() or platform.machine()} "
                                                "CPU, 1 thread")
     parser.add_argument("--device", default="cpu", help="device for the evaluation")
+    parser.add_argument("--params-file", type=Path, default=None,
+                        help="score with this stereo_node parameter file's engine settings "
+                             "(the profile the weights ship for, e.g. config/realtime.yaml)")
     args = parser.parse_args(argv)
     checkpoint = args.checkpoint or args.run / LAST_CHECKPOINT
     try:
+        settings = profile_settings(args.params_file)
         record = export_weights(checkpoint, args.out, args.hardware)
-        # The engine default (8) decides the bar; the training count is shown beside it.
-        default = DEFAULTS["iterations"]
-        iterations = [default] + [n for n in [record.get("train_iters")] if n and n != default]
-        scores = compare(args.out, iterations, device=args.device)
-    except (ValueError, CheckpointError, RuntimeError) as exc:
+        # The engine default (8), or the profile's count, decides the bar; the training
+        # count is shown beside it.
+        first = settings.pop("iterations", DEFAULTS["iterations"])
+        iterations = [first] + [n for n in [record.get("train_iters")] if n and n != first]
+        scores = compare(args.out, iterations, device=args.device, **settings)
+    except (ValueError, CheckpointError, RuntimeError, ParametersFileError) as exc:
         print(f"export_default: error: {exc}", file=sys.stderr)
         return 1
+    card_path, metrics_path = card_paths(args.out)
     card = model_card(record, scores, read_csv(args.run / "train.csv"),
-                      read_csv(args.run / "val.csv"))
-    args.out.with_name("MODEL_CARD.md").write_text(card)
-    args.out.with_name("metrics.json").write_text(json.dumps(
-        {"training": record, "motorcycle": scores}, indent=2))
+                      read_csv(args.run / "val.csv"), args.out.stem, args.params_file,
+                      {**settings, "iterations": first} if args.params_file else None)
+    card_path.write_text(card)
+    metrics_path.write_text(json.dumps({"training": record, "motorcycle": scores}, indent=2))
     print(f"export_default: wrote {args.out} ({record['file_mib']:.1f} MiB, step "
-          f"{record['step']}) and {args.out.with_name('MODEL_CARD.md')}")
+          f"{record['step']}), {card_path} and {metrics_path}")
     print(format_table(scores))
     return 0
 

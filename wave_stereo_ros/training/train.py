@@ -216,11 +216,12 @@ def build_model(args, resume: Optional[Path]) -> Tuple[WaveStereo, List[Dict], D
     source_variant = model.config.variant
     if args.variant not in (None, source_variant):
         model = WaveStereo(variant_config(args.variant))
-        copied, fresh = load_matching(model, args.init_weights)
-        print(f"train: {args.variant} variant: {copied} tensors copied from the "
-              f"{source_variant} weights {args.init_weights}, {fresh} start at random",
-              flush=True)
-        lineage[-1] = {**lineage[-1], "variant": source_variant, "tensors_copied": copied}
+        copied, sliced, fresh = load_matching(model, args.init_weights)
+        print(f"train: {args.variant} variant: from the {source_variant} weights "
+              f"{args.init_weights}, {copied} tensors copied, {sliced} sliced to the narrower "
+              f"width, {fresh} start at random", flush=True)
+        lineage[-1] = {**lineage[-1], "variant": source_variant, "tensors_copied": copied,
+                       "tensors_sliced": sliced}
     return model, lineage, {}
 
 
