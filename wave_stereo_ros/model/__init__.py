@@ -34,7 +34,8 @@ or ``model.`` prefixes; casts to the model's dtype; raises ``CheckpointError``) 
 ``model_from_checkpoint(path)`` builds the architecture a file's config describes and loads it.
 ``fill_deterministic(model, seed)`` regenerates the parity weights.
 ``variant_config("full" | "compact")`` gives a named configuration (:mod:`.variants`);
-``load_matching(model, path)`` starts one variant from another's weights where they agree.
+``load_matching(model, path)`` starts one variant from a wider one's weights (shared tensors
+copied, narrower ones sliced).
 """
 
 from .checkpoint import (

@@ -122,8 +122,8 @@ def load_matching(model: nn.Module, path) -> Tuple[int, int, int]:
         elif all(t >= m for t, m in zip(theirs.shape, mine.shape)):
             sliced[name] = theirs[tuple(slice(0, m) for m in mine.shape)]
     if not copied and not sliced:
-        raise CheckpointError(f"checkpoint {path} shares no tensor (name and shape) with "
-                              f"{type(model).__name__}")
+        raise CheckpointError(f"checkpoint {path} shares no tensor (by name, of the same or a "
+                              f"wider shape) with {type(model).__name__}")
     model.load_state_dict({k: v.to(own[k].dtype) for k, v in {**copied, **sliced}.items()},
                           strict=False)
     return len(copied), len(sliced), len(own) - len(copied) - len(sliced)
