@@ -13,7 +13,7 @@ from typing import Any, Dict, Sequence
 
 import yaml
 
-from ..settings import NAMESPACE, NODE_NAME, SETTINGS, check
+from ..settings import ENGINE, NAMESPACE, NODE_NAME, SETTINGS, check
 
 NODE_SECTIONS = ("/**", NODE_NAME, f"/**/{NODE_NAME}", f"{NAMESPACE}/{NODE_NAME}")
 """Top-level keys of a parameter file that reach stereo_node under its usual name."""
@@ -66,6 +66,12 @@ def read_parameters_file(path) -> Dict[str, Any]:
         except ValueError as error:
             raise ParametersFileError(str(error)) from None
     return values
+
+
+def engine_settings(path, skip: Sequence[str] = ()) -> Dict[str, Any]:
+    """Return the engine settings (StereoEngine's arguments) that ``path`` sets, but ``skip``."""
+    names = {setting.name for setting in ENGINE} - set(skip)
+    return {name: value for name, value in read_parameters_file(path).items() if name in names}
 
 
 def add_parameters_file_argument(parser: argparse.ArgumentParser) -> None:

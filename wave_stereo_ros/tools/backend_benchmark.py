@@ -36,8 +36,8 @@ import numpy as np
 
 from ..inference.capabilities import torch_bf16_note, unavailable
 from ..machine import cpu_name
-from ..offline.parameters_file import read_parameters_file
-from ..settings import DEFAULTS, ENGINE, SETTINGS, add_arguments, argument_type
+from ..offline.parameters_file import engine_settings
+from ..settings import DEFAULTS, SETTINGS, add_arguments, argument_type
 from ..share import share_file
 
 DEFAULTS_PROFILE, REALTIME_PROFILE, SGBM = "defaults", "realtime", "sgbm"
@@ -61,9 +61,7 @@ def parse_config(text: str):
 def profile_settings(config: str) -> dict:
     """Return the engine keyword arguments a profile row sets ({} for the node's defaults)."""
     if config == REALTIME_PROFILE:
-        names = {setting.name for setting in ENGINE}
-        values = read_parameters_file(share_file("config/realtime.yaml"))
-        return {name: value for name, value in values.items() if name in names}
+        return engine_settings(share_file("config/realtime.yaml"))
     return {}
 
 

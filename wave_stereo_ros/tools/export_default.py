@@ -31,9 +31,9 @@ import torch
 
 from ..inference import DEFAULT_WEIGHTS
 from ..model import CheckpointError, model_from_checkpoint, save_checkpoint
-from ..offline.parameters_file import ParametersFileError, read_parameters_file
+from ..offline.parameters_file import engine_settings
 from ..offline.sgbm_comparison import compare, format_table
-from ..settings import DEFAULTS, ENGINE
+from ..settings import DEFAULTS
 from ..training.train import LAST_CHECKPOINT
 
 MAX_BYTES = 16 * 1024 * 1024
@@ -77,14 +77,6 @@ def card_paths(weights: Path):
         return weights.with_name("MODEL_CARD.md"), weights.with_name("metrics.json")
     return (weights.with_name(f"{weights.stem.upper()}_MODEL_CARD.md"),
             weights.with_name(f"{weights.stem}_metrics.json"))
-
-
-def profile_settings(path: Optional[Path]) -> Dict:
-    """Return a parameter file's engine settings but the weights (those are being exported)."""
-    if path is None:
-        return {}
-    names = {setting.name for setting in ENGINE} - {"weights"}
-    return {k: v for k, v in read_parameters_file(path).items() if k in names}
 
 
 def read_csv(path: Path) -> List[Dict[str, float]]:
@@ -201,14 +193,16 @@ def main(argv: Optional[List[str]] = None) -> int:
     args = parser.parse_args(argv)
     checkpoint = args.checkpoint or args.run / LAST_CHECKPOINT
     try:
-        settings = profile_settings(args.params_file)
+        # The weights are the ones being exported, not the profile's.
+        settings = (engine_settings(args.params_file, skip=("weights",))
+                    if args.params_file else {})
         record = export_weights(checkpoint, args.out, args.hardware)
         # The engine default (8), or the profile's count, decides the bar; the training
         # count is shown beside it.
         first = settings.pop("iterations", DEFAULTS["iterations"])
         iterations = [first] + [n for n in [record.get("train_iters")] if n and n != first]
         scores = compare(args.out, iterations, device=args.device, **settings)
-    except (ValueError, CheckpointError, RuntimeError, ParametersFileError) as exc:
+    except (ValueError, CheckpointError, RuntimeError) as exc:  # ParametersFileError too
         print(f"export_default: error: {exc}", file=sys.stderr)
         return 1
     card_path, metrics_path = card_paths(args.out)
