@@ -9,6 +9,6 @@
     backend: "auto"           # openvino on a CPU, torch on a CUDA GPU
     precision: "auto"         # bf16 where OpenVINO reports it (AMX, avx512_bf16), else fp32
     network_scale: 0.75       # a 640x384 camera runs the network at 480x288
-    iterations: 3             # 2 loses accuracy; 6 gains some for ~10 % more time (docs/deployment.md)
+    iterations: 3             # 2 loses accuracy; 6 gains on synthetic scenes for ~30 % more time (docs/deployment.md)
     warmup_width: 640         # export and compile for this camera size at start-up; set your
     warmup_height: 384        # camera's (0 and 0: on the first frame instead)

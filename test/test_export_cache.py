@@ -157,6 +157,16 @@ def test_a_model_without_a_matching_metadata_pair_is_exported_again(
         f"{NAME}.json", f"{NAME}.lock", f"{NAME}.onnx"]  # no partial files left
 
 
+def test_only_the_latest_damaged_pair_is_kept(tmp_path):
+    first, _ = _lookup(tmp_path)
+    for damage in (b"first damage", b"second damage"):
+        first.path.write_bytes(damage)
+        assert _lookup(tmp_path)[1] == 1
+    aside = sorted(first.path.parent.glob("*.damaged-*"))
+    assert [p.name.split(".damaged-")[0] for p in aside] == [f"{NAME}.json", f"{NAME}.onnx"]
+    assert aside[1].read_bytes() == b"second damage"
+
+
 def test_a_rejected_model_is_replaced_unless_another_process_replaced_it_already(tmp_path):
     first, _ = _lookup(tmp_path)
     assert _lookup(tmp_path, rejected="0" * 64) == ((first.path, False, first.sha256), 0)
@@ -223,3 +233,21 @@ def test_two_processes_exporting_at_once_share_one_consistent_export(tmp_path, s
     image = np.zeros((1, 64, 96, 3), np.uint8)
     disparity = session.run(["disparity"], {"left": image, "right": image})[0]
     assert disparity.shape == (1, 1, 64, 96) and np.isfinite(disparity).all()
+
+
+def test_the_cuda_fp16_copy_is_converted_once_and_leaves_no_partial_file(pristine, tmp_path):
+    import onnx
+    from onnx import TensorProto
+
+    from wave_stereo_ros.inference.backends import OnnxRuntimeBackend
+    source = tmp_path / f"{NAME}.onnx"
+    shutil.copyfile(_cached_model(pristine[0]), source)
+    copy = OnnxRuntimeBackend._fp16_copy(source)
+    assert copy == tmp_path / f"{NAME}.fp16.onnx"
+    graph, original = onnx.load(str(copy)).graph, onnx.load(str(source)).graph
+    assert {t.data_type for t in graph.initializer if t.dims} >= {TensorProto.FLOAT16}
+    assert [i.type for i in graph.input] == [i.type for i in original.input]  # keep_io_types
+    assert sorted(p.name for p in tmp_path.iterdir()) == [copy.name, source.name]
+    written = copy.stat().st_mtime_ns
+    assert OnnxRuntimeBackend._fp16_copy(source) == copy
+    assert copy.stat().st_mtime_ns == written  # the second engine reuses the file

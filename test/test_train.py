@@ -200,6 +200,17 @@ def test_command_line_rejects_bad_values(tmp_path, capsys):
     assert "go together" in capsys.readouterr().err
     assert main(["--out", str(tmp_path), "--precision", "fp16", "--device", "cpu"]) == 1
     assert "needs CUDA" in capsys.readouterr().err
+    assert main(["--out", str(tmp_path), "--keep-every", "-1"]) == 2
+    assert "--keep-every must be >= 0" in capsys.readouterr().err
+
+
+def test_keep_every_leaves_a_copy_of_the_checkpoint_at_each_multiple(tmp_path):
+    run(tmp_path, "--steps", "5", "--keep-every", "2")
+    kept = sorted(path.name for path in tmp_path.glob("step_*.pth"))
+    assert kept == ["step_000002.pth", "step_000004.pth"]
+    _, meta = read_checkpoint(tmp_path / "step_000004.pth")
+    assert meta["step"] == 4
+    assert read_checkpoint(tmp_path / "last.pth")[1]["step"] == 5
 
 
 def test_step_benchmark_times_both_precisions(capsys):
@@ -247,3 +258,75 @@ def test_data_workers_start_after_opencv_has_run_threads_in_the_trainer(tmp_path
         cwd=REPO, capture_output=True, text=True, timeout=180)
     assert completed.returncode == 0, completed.stderr[-2000:]
     assert [r["step"] for r in read_rows(tmp_path / "train.csv")] == ["1", "2", "3"]
+
+
+def test_averaged_checkpoints_hold_the_mean_weights_and_the_last_run_record(tmp_path, capsys):
+    from wave_stereo_ros.tools import average_checkpoints
+    from wave_stereo_ros.tools.export_default import export_weights
+    run(tmp_path, "--steps", "2", "--keep-every", "1")
+    kept = [tmp_path / "step_000001.pth", tmp_path / "step_000002.pth"]
+    out = tmp_path / "averaged.pth"
+    assert average_checkpoints.main([*map(str, kept), "--out", str(out)]) == 0
+    assert "the mean of 2 checkpoints (steps 1, 2)" in capsys.readouterr().out
+    (first, _), (second, last_meta) = map(read_checkpoint, kept)
+    averaged, meta = read_checkpoint(out)
+    name = next(k for k in first if k.endswith("weight") and not torch.equal(first[k], second[k]))
+    torch.testing.assert_close(averaged[name], (first[name] + second[name]) / 2)
+    assert meta["averaged_steps"] == [1, 2] and meta["step"] == 2
+    assert meta["args"] == last_meta["args"] and "optimiser" not in meta
+    record = export_weights(out, tmp_path / "compact.pth", "test CPU")
+    assert record["averaged_steps"] == [1, 2] and record["step"] == 2
+    save_checkpoint(tmp_path / "other.pth", WaveStereo(WaveStereoConfig(hidden_dim=32)))
+    assert average_checkpoints.main([str(kept[0]), str(tmp_path / "other.pth"),
+                                     "--out", str(out)]) == 1
+    assert "holds another architecture" in capsys.readouterr().err
+
+
+def _synthetic_batch(crop=(64, 128), size=2):
+    from torch.utils.data import default_collate
+
+    from wave_stereo_ros.training.augment import AugmentConfig
+    from wave_stereo_ros.training.data import TrainingMixture, build_source
+    mixture = TrainingMixture([build_source("synthetic", crop, 0)], AugmentConfig(crop_size=crop),
+                              size, 0)
+    return default_collate([mixture[i] for i in range(size)])
+
+
+def test_distillation_fits_the_teachers_prediction_on_every_pixel(tmp_path):
+    from wave_stereo_ros.training.loss import sequence_loss
+    from wave_stereo_ros.training.train import (
+        build_optimiser,
+        build_teacher,
+        network_input,
+        train_step,
+    )
+    args = build_parser().parse_args(["--out", str(tmp_path), *TINY, "--precision", "fp32",
+                                      "--distill-from", "default", "--distill-weight", "2",
+                                      "--distill-iters", "2"])
+    teacher = build_teacher(args, torch.device("cpu"))
+    assert not teacher.training and not any(p.requires_grad for p in teacher.parameters())
+    batch = _synthetic_batch()
+    batch["valid"] = torch.zeros_like(batch["valid"])  # no ground truth: only the teacher
+    torch.manual_seed(0)
+    student = WaveStereo(WaveStereoConfig(hidden_dim=32)).train()
+    optimiser, scheduler = build_optimiser(student, args)
+    scaler = torch.amp.GradScaler("cpu", enabled=False)
+    with torch.no_grad():
+        left, right = network_input(batch["left"]), network_input(batch["right"])
+        before = student(left, right, iterations=1)
+        target = teacher(left, right, iterations=2).disparity
+    losses = train_step(student, student, batch, optimiser, scheduler, scaler, args,
+                        torch.device("cpu"), teacher)[0]
+    expected = sequence_loss(before.init_disparity, before.iteration_disparities, target,
+                             torch.ones_like(batch["valid"]))["loss"]
+    torch.testing.assert_close(losses["distill"], expected, rtol=1e-4, atol=1e-4)
+    torch.testing.assert_close(losses["loss"], 2 * expected, rtol=1e-4, atol=1e-4)
+
+
+def test_a_distilled_run_logs_and_records_its_teacher(tmp_path):
+    run(tmp_path, "--steps", "2", "--variant", "compact", "--init-weights",
+        "wave_stereo_ros/weights/default.pth", "--distill-from", "default")
+    rows = read_rows(tmp_path / "train.csv")
+    assert all(math.isfinite(float(row["distill"])) and float(row["distill"]) > 0
+               for row in rows)
+    assert read_checkpoint(tmp_path / "last.pth")[1]["args"]["distill_from"] == "default"

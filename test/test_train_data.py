@@ -93,6 +93,10 @@ def test_export_writes_small_fp16_weights_the_engine_loads(tmp_path):
     assert "starting from the full variant's weights: 500 tensors the two share copied, " \
            "111 narrower ones" in card
     assert "evaluate --bundled-sample --params-file config/realtime.yaml`" in card
+    continued = {**compact, "lineage": compact["lineage"] + [{"variant": "compact", "step": 9}]}
+    assert "111 narrower ones" in model_card(continued, scores, [], [], "compact")
+    assert "- weights: the mean of the checkpoints at steps 5, 7 (stochastic weight " \
+           "averaging" in model_card({**record, "averaged_steps": [5, 7]}, scores, [], [])
     assert "runs as config/realtime.yaml sets it (network_scale 0.75, iterations 3)" in card
     assert card_paths(Path("w/compact.pth")) == (Path("w/COMPACT_MODEL_CARD.md"),
                                                  Path("w/compact_metrics.json"))

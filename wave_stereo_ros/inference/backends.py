@@ -10,6 +10,7 @@ A requested device or precision the machine cannot run is a ValueError, never a 
 """
 
 import logging
+import os
 import re
 import shutil
 from pathlib import Path
@@ -20,7 +21,7 @@ import torch
 
 from .capabilities import ONNXRUNTIME_PROVIDERS, OPENVINO_CAPABILITY, openvino_capabilities
 from .confidence import confidence_mass
-from .export import INPUTS, OUTPUTS, NetworkSettings, cached_export
+from .export import INPUTS, OUTPUTS, NetworkSettings, cached_export, fsync_path
 from .preprocess import normalize_and_pad
 
 log = logging.getLogger(__name__)
@@ -171,15 +172,18 @@ class OnnxRuntimeBackend(ExportedBackend):
 
     @staticmethod
     def _fp16_copy(path: Path) -> Path:
+        """Convert the fp32 export to fp16 once, written like an export (own name, flushed)."""
         target = path.with_name(f"{path.stem}.fp16.onnx")
         if not target.is_file():
             import onnx
             from onnxruntime.transformers.float16 import convert_float_to_float16
 
             converted = convert_float_to_float16(onnx.load(str(path)), keep_io_types=True)
-            partial = target.with_name(f".{target.name}")
+            partial = target.with_name(f".{target.stem}.{os.getpid()}.onnx")
             onnx.save(converted, str(partial))
+            fsync_path(partial)
             partial.replace(target)
+            fsync_path(target.parent)
         return target
 
     def infer(self, session, feeds):

@@ -248,9 +248,9 @@ def cached_export(model: nn.Module, settings: NetworkSettings, root: Optional[Pa
         partial = path.with_name(f".{path.stem}.{os.getpid()}.onnx")
         info = export_onnx(model, partial, settings, digest, weights_sha256_of="state_dict")
         for source, target in ((partial, path), (metadata_path(partial), metadata_path(path))):
-            _fsync(source)
+            fsync_path(source)
             source.replace(target)
-        _fsync(path.parent)
+        fsync_path(path.parent)
     return CachedExport(path, True, info["model_sha256"])
 
 
@@ -278,16 +278,22 @@ def _verify(path: Path) -> Tuple[Optional[str], str]:
 
 
 def _move_aside(path: Path) -> str:
-    """Rename the model and its metadata to ``*.damaged-TIME``; return that suffix."""
+    """Rename the model and its metadata to ``*.damaged-TIME``; return that suffix.
+
+    Only the latest damaged pair is kept to look at: a cache that breaks again and again
+    (a failing disk, a runtime that rejects every export) must not fill the disk with copies.
+    """
     suffix = f".damaged-{datetime.now():%Y%m%dT%H%M%S.%f}"
     for source in (path, metadata_path(path)):
+        for older in source.parent.glob(f"{source.name}.damaged-*"):
+            older.unlink(missing_ok=True)
         if source.exists():
             source.replace(source.with_name(source.name + suffix))
     return suffix
 
 
-def _fsync(path: Path) -> None:
-    """Flush a file's (or a folder's) data to disk."""
+def fsync_path(path: Path) -> None:
+    """Flush a file's (or a folder's) data to disk, so a rename after it survives a power loss."""
     fd = os.open(path, os.O_RDONLY)
     try:
         os.fsync(fd)

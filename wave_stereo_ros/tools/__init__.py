@@ -12,7 +12,8 @@ harness, a ROS client) never reach into the layers it measures.
 - ``step_benchmark``: training steps per second;
 - ``parity_check``: every backend and precision against torch fp32 on the parity fixture;
 - ``export``: the ``export`` console script (the library half is ``inference.export``);
-- ``export_default``, ``select_checkpoint``: promote a training run to the bundled weights;
+- ``export_default``, ``select_checkpoint``, ``average_checkpoints``: promote a training run
+  to the bundled weights;
 - ``play_bag``: publish a bag's pairs to a running node (rclpy);
 - ``fuzz_inputs``: seeded malformed inputs for the node's robustness tests.
 """

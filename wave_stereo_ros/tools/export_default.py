@@ -37,6 +37,11 @@ from ..settings import DEFAULTS
 from ..training.train import LAST_CHECKPOINT
 
 MAX_BYTES = 16 * 1024 * 1024
+RECORDED_ARGS = ("seed", "dataset", "steps", "batch_size", "crop", "final_crop",
+                 "final_crop_from", "train_iters", "lr", "pct_start", "weight_decay", "clip",
+                 "edge_weight", "init_weights", "precision", "distill_from", "distill_weight",
+                 "distill_iters")
+"""The run's arguments a weights file's training record keeps, for its card."""
 
 
 def export_weights(checkpoint: Path, out: Path, hardware: str) -> Dict:
@@ -51,12 +56,11 @@ def export_weights(checkpoint: Path, out: Path, hardware: str) -> Dict:
         "world_size": int(meta.get("world_size", 1)),
         "hardware": hardware,
         "source_checkpoint": str(checkpoint),
-        **{k: args[k] for k in ("seed", "dataset", "steps", "batch_size", "crop", "final_crop",
-                                "final_crop_from", "train_iters", "lr", "pct_start",
-                                "weight_decay", "clip", "edge_weight", "init_weights",
-                                "precision") if k in args},
+        **{k: args[k] for k in RECORDED_ARGS if k in args},
     }
     record["dataset"] = record.get("dataset") or ["synthetic"]
+    if "averaged_steps" in meta:
+        record["averaged_steps"] = list(meta["averaged_steps"])
     record["lineage"] = list(meta.get("lineage", []))
     record["variant"] = model.config.variant
     save_checkpoint(out, model, dtype=torch.float16, training=record)
@@ -99,12 +103,14 @@ def model_card(record: Dict, scores: Dict, train_rows, val_rows, name: str = "de
     crops = f"crop {crop[0]}×{crop[1]}" + (
         f" ({final_crop[0]}×{final_crop[1]} from step {record['final_crop_from']})"
         if final_crop else "")
-    parent = record["lineage"][-1] if record["lineage"] else {}
-    inherited = parent.get("variant") not in (None, record.get("variant"))
-    start = ("from random initialisation" if not inherited else
+    # The latest earlier phase of another variant is where these weights were carried over,
+    # however many phases of their own variant followed.
+    source = next((phase for phase in reversed(record["lineage"])
+                   if phase.get("variant") not in (None, record.get("variant"))), None)
+    start = ("from random initialisation" if source is None else
              f"as the {record['variant']} variant (`model/variants.py`), starting from the "
-             f"{parent['variant']} variant's weights: {parent.get('tensors_copied', 0)} tensors "
-             f"the two share copied, {parent.get('tensors_sliced', 0)} narrower ones taken as "
+             f"{source['variant']} variant's weights: {source.get('tensors_copied', 0)} tensors "
+             f"the two share copied, {source.get('tensors_sliced', 0)} narrower ones taken as "
              "the leading slices of the wider ones (weight selection)")
     lines = [
         f"# WAVE-Stereo {name} weights (`{name}.pth`)",
@@ -123,10 +129,16 @@ def model_card(record: Dict, scores: Dict, train_rows, val_rows, name: str = "de
         f"batch {record.get('batch_size', '?')} × {record['world_size']} process(es), "
         f"{crops}, {record.get('train_iters', '?')} GRU iterations in training, precision "
         f"{record.get('precision', 'not recorded')}",
+        *([f"- weights: the mean of the checkpoints at steps "
+           f"{', '.join(map(str, record['averaged_steps']))} (stochastic weight averaging, "
+           "`tools/average_checkpoints.py`)"] if record.get("averaged_steps") else []),
         f"- optimiser: AdamW, peak lr {record.get('lr', '?')}, weight decay "
         f"{record.get('weight_decay', '?')}, gradient clip {record.get('clip', '?')}, "
         f"edge-loss weight {record.get('edge_weight', 0.0)}",
         f"- initial weights: {record.get('init_weights') or 'random'}",
+        *([f"- distilled from {record['distill_from']}: its {record.get('distill_iters')}-"
+           f"iteration prediction a second target on every pixel, weight "
+           f"{record.get('distill_weight')}"] if record.get("distill_from") else []),
         *[f"  - earlier phase {i + 1}: " + ", ".join(f"{k} {v}" for k, v in phase.items())
           for i, phase in enumerate(record["lineage"])],
         f"- total optimiser steps over all phases: "
@@ -206,8 +218,10 @@ def main(argv: Optional[List[str]] = None) -> int:
         print(f"export_default: error: {exc}", file=sys.stderr)
         return 1
     card_path, metrics_path = card_paths(args.out)
-    card = model_card(record, scores, read_csv(args.run / "train.csv"),
-                      read_csv(args.run / "val.csv"), args.out.stem, args.params_file,
+    # A checkpoint from before the run's end is described by the log up to its own step.
+    logged = [[row for row in read_csv(args.run / name) if row["step"] <= record["step"]]
+              for name in ("train.csv", "val.csv")]
+    card = model_card(record, scores, *logged, args.out.stem, args.params_file,
                       {**settings, "iterations": first} if args.params_file else None)
     card_path.write_text(card)
     metrics_path.write_text(json.dumps({"training": record, "motorcycle": scores}, indent=2))

@@ -19,6 +19,7 @@ import argparse
 import csv
 import math
 import os
+import shutil
 import signal
 import sys
 import time
@@ -34,6 +35,7 @@ from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader, DistributedSampler
 
 from ..inference.device import PRECISIONS, resolve_precision
+from ..inference.engine import weights_path
 from ..inference.preprocess import crop_padding, normalize_and_pad, padding_for
 from ..model import (
     VARIANTS,
@@ -53,6 +55,11 @@ from .synthetic import SyntheticStereoDataset
 
 LAST_CHECKPOINT = "last.pth"
 VALIDATION_SEED_OFFSET = 1_000_003  # keeps validation scenes disjoint from training scenes
+
+
+def kept_checkpoint(step: int) -> str:
+    """Name the copy --keep-every leaves at ``step`` (zero-padded, so it sorts by step)."""
+    return f"step_{step:06d}.pth"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -90,6 +97,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--init-weights", type=Path, default=None,
                    help="start from these weights (fine-tuning a released checkpoint or ours); "
                         "fresh optimiser and schedule")
+    p.add_argument("--distill-from", default=None, metavar="WEIGHTS",
+                   help="also fit this frozen network's prediction (a bundled name such as "
+                        "'default', or a checkpoint), so a smaller variant learns from a "
+                        "larger one where the ground truth alone is not enough")
+    p.add_argument("--distill-weight", type=float, default=0.5,
+                   help="weight of the teacher's term beside the ground-truth loss")
+    p.add_argument("--distill-iters", type=int, default=4,
+                   help="the teacher's GRU iterations (4 score like 8 with default.pth)")
     p.add_argument("--variant", choices=tuple(VARIANTS), default=None,
                    help="architecture of a new run (default: that of --init-weights, else "
                         "full); with --init-weights of another variant, the tensors the two "
@@ -99,6 +114,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--freeze-bn", action="store_true",
                    help="keep BatchNorm statistics fixed (small batches when fine-tuning)")
     p.add_argument("--save-every", type=int, default=1000, help="checkpoint period (steps)")
+    p.add_argument("--keep-every", type=int, default=0,
+                   help="also keep a copy of the checkpoint every N steps, as "
+                        "OUT/step_NNNNNN.pth, for select_checkpoint to compare (0: only "
+                        "OUT/last.pth)")
     p.add_argument("--log-every", type=int, default=10, help="CSV/TensorBoard period (steps)")
     p.add_argument("--val-every", type=int, default=0,
                    help="evaluate on held-out synthetic scenes every N steps (0: never)")
@@ -167,10 +186,10 @@ def network_input(images: torch.Tensor) -> torch.Tensor:
 
 
 PHASE_KEYS = ("variant", "steps", "batch_size", "crop", "final_crop", "final_crop_from",
-              "train_iters", "lr", "dataset", "seed", "precision")
+              "train_iters", "lr", "dataset", "seed", "precision", "distill_from")
 # The flags a resumed run takes from the command line; all others come from its checkpoint.
 RUN_CONTROL = ("out", "resume", "device", "workers", "threads", "log_every", "save_every",
-               "val_every", "max_minutes", "stop_at")
+               "keep_every", "val_every", "max_minutes", "stop_at")
 
 
 def earlier_phases(path, meta) -> List[Dict]:
@@ -426,12 +445,27 @@ def train(args) -> Dict[str, float]:
         dist_info.close()
 
 
+def build_teacher(args, device: torch.device) -> Optional[WaveStereo]:
+    """Load the frozen network of --distill-from, or None without one."""
+    if args.distill_from is None:
+        return None
+    teacher, _ = model_from_checkpoint(weights_path(args.distill_from))
+    return teacher.float().to(device).eval().requires_grad_(False)
+
+
+def _autocast(args, device: torch.device):
+    return (nullcontext() if args.precision == "fp32" else
+            torch.autocast(device.type, dtype=resolve_precision(args.precision, device)))
+
+
 def train_step(network, model: WaveStereo, batch, optimiser, scheduler, scaler, args,
-               device: torch.device):
+               device: torch.device, teacher: Optional[WaveStereo] = None):
     """Run one optimiser step on a batch at --precision; the loss is computed in fp32.
 
-    Returns the loss parts, the gradient norm, and the final prediction with its ground
-    truth and mask (for the log). The step benchmark times exactly this.
+    With a ``teacher``, its final prediction is a second target for every pixel, weighted
+    by --distill-weight (logged as "distill"). Returns the loss parts, the gradient norm,
+    and the final prediction with its ground truth and mask (for the log). The step
+    benchmark times exactly this.
     """
     if args.freeze_bn:
         for module in model.modules():
@@ -441,15 +475,21 @@ def train_step(network, model: WaveStereo, batch, optimiser, scheduler, scaler, 
     right = network_input(batch["right"].to(device, non_blocking=True))
     gt = batch["disparity"].to(device, non_blocking=True)
     valid = batch["valid"].to(device, non_blocking=True)
-    autocast = (nullcontext() if args.precision == "fp32" else
-                torch.autocast(device.type, dtype=resolve_precision(args.precision, device)))
-    with autocast:
+    with _autocast(args, device):
         pred = network(left, right, iterations=args.train_iters)
     pad = padding_for(tuple(batch["left"].shape[-2:]))
+    initial = crop_padding(pred.init_disparity, pad).float()
     iterations = [crop_padding(d, pad).float() for d in pred.iteration_disparities]
-    losses = sequence_loss(crop_padding(pred.init_disparity, pad).float(), iterations,
-                           gt, valid, max_disparity=model.config.max_disp,
+    losses = sequence_loss(initial, iterations, gt, valid, max_disparity=model.config.max_disp,
                            edge_weight=args.edge_weight)
+    if teacher is not None:
+        with torch.no_grad(), _autocast(args, device):
+            taught = teacher(left, right, iterations=args.distill_iters).disparity
+        taught = crop_padding(taught, pad).float()
+        distill = sequence_loss(initial, iterations, taught, torch.ones_like(valid),
+                                max_disparity=model.config.max_disp)["loss"]
+        losses["distill"] = distill.detach()
+        losses["loss"] = losses["loss"] + args.distill_weight * distill
     optimiser.zero_grad(set_to_none=True)
     scaler.scale(losses["loss"]).backward()
     scaler.unscale_(optimiser)
@@ -488,6 +528,7 @@ def _train(args, dist_info: Distributed, device: torch.device) -> Dict[str, floa
     mixture(crop_at(args, 0)[0])  # open the datasets first: a bad path fails before the run
     model.to(device)
     model.train()
+    teacher = build_teacher(args, device)
     optimiser, scheduler = build_optimiser(model, args)
     scaler = torch.amp.GradScaler(device.type, enabled=args.precision == "fp16")
 
@@ -509,11 +550,13 @@ def _train(args, dist_info: Distributed, device: torch.device) -> Dict[str, floa
         progress = tqdm(total=args.steps, initial=step, desc="train", dynamic_ncols=True,
                         mininterval=1.0 if sys.stderr.isatty() else 30.0)
 
-    def checkpoint():
+    def checkpoint(keep: bool):
         if dist_info.main:
             save_resumable(args.out / LAST_CHECKPOINT, model, optimiser, scheduler, scaler,
                            step, args, device, wall_before + time.monotonic() - started,
                            lineage)
+            if keep:
+                shutil.copyfile(args.out / LAST_CHECKPOINT, args.out / kept_checkpoint(step))
 
     last_row: Dict[str, float] = {}
     window_start, window_samples = time.monotonic(), 0
@@ -532,7 +575,7 @@ def _train(args, dist_info: Distributed, device: torch.device) -> Dict[str, floa
                             pin_memory=device.type == "cuda")
         for batch in loader:
             losses, grad_norm, final, gt, valid = train_step(
-                network, model, batch, optimiser, scheduler, scaler, args, device)
+                network, model, batch, optimiser, scheduler, scaler, args, device, teacher)
             step += 1
             window_samples += args.batch_size * dist_info.world
 
@@ -547,7 +590,8 @@ def _train(args, dist_info: Distributed, device: torch.device) -> Dict[str, floa
                             "grad_norm": float(grad_norm),
                             "step_seconds": elapsed / max(window_samples, 1)
                             * args.batch_size * dist_info.world,
-                            "samples": step * args.batch_size * dist_info.world}
+                            "samples": step * args.batch_size * dist_info.world,
+                            **{k: scalars[k] for k in ("distill",) if k in scalars}}
                 window_start, window_samples = time.monotonic(), 0
                 if log is not None:
                     log.write("train", last_row)
@@ -559,8 +603,9 @@ def _train(args, dist_info: Distributed, device: torch.device) -> Dict[str, floa
                 log.write("val", {"step": step, **validate(model, args, device, crop)})
             pause = dist_info.any(stop.requested or step >= end or (
                 args.max_minutes > 0 and time.monotonic() - started > 60 * args.max_minutes))
-            if step % args.save_every == 0 or pause:
-                checkpoint()
+            keep = args.keep_every > 0 and step % args.keep_every == 0
+            if step % args.save_every == 0 or pause or keep:
+                checkpoint(keep)
             if pause:
                 break
     if progress is not None:
@@ -577,6 +622,12 @@ def main(argv=None) -> int:
         if getattr(args, name) < 1:
             print(f"train: --{name.replace('_', '-')} must be >= 1", file=sys.stderr)
             return 2
+    if args.keep_every < 0:
+        print("train: --keep-every must be >= 0 (0 keeps only last.pth)", file=sys.stderr)
+        return 2
+    if args.distill_weight < 0 or args.distill_iters < 1:
+        print("train: --distill-weight must be >= 0 and --distill-iters >= 1", file=sys.stderr)
+        return 2
     if (args.final_crop is None) != (args.final_crop_from is None):
         print("train: --final-crop and --final-crop-from go together", file=sys.stderr)
         return 2
