@@ -64,9 +64,11 @@ def test_export_writes_small_fp16_weights_the_engine_loads(tmp_path):
     model = WaveStereo(WaveStereoConfig(train_iters=2))
     save_checkpoint(tmp_path / "last.pth", model, step=7, wall_seconds=90.0,
                     args={"seed": 3, "dataset": None, "crop": [64, 128], "steps": 10,
-                          "final_crop": [96, 160], "final_crop_from": 6, "precision": "bf16"})
+                          "final_crop": [96, 160], "final_crop_from": 6, "precision": "bf16",
+                          "distill_from": None, "distill_weight": 0.5})
     record = export_weights(tmp_path / "last.pth", tmp_path / "default.pth", "test CPU")
     assert record["step"] == 7 and record["seed"] == 3 and record["dataset"] == ["synthetic"]
+    assert "distill_weight" not in record  # no teacher
     state, meta = read_checkpoint(tmp_path / "default.pth")
     assert all(v.dtype == torch.float16 for v in state.values() if v.is_floating_point())
     assert (tmp_path / "default.pth").stat().st_size <= 16 * 2**20
@@ -97,6 +99,10 @@ def test_export_writes_small_fp16_weights_the_engine_loads(tmp_path):
     assert "111 narrower ones" in model_card(continued, scores, [], [], "compact")
     assert "- weights: the mean of the checkpoints at steps 5, 7 (stochastic weight " \
            "averaging" in model_card({**record, "averaged_steps": [5, 7]}, scores, [], [])
+    assert "- distilled from default: its 4-iteration prediction a second target on every " \
+           "pixel, weight 0.5" in model_card({**record, "distill_from": "default",
+                                              "distill_iters": 4, "distill_weight": 0.5},
+                                             scores, [], [])
     assert "runs as config/realtime.yaml sets it (network_scale 0.75, iterations 3)" in card
     assert card_paths(Path("w/compact.pth")) == (Path("w/COMPACT_MODEL_CARD.md"),
                                                  Path("w/compact_metrics.json"))

@@ -59,6 +59,9 @@ def export_weights(checkpoint: Path, out: Path, hardware: str) -> Dict:
         **{k: args[k] for k in RECORDED_ARGS if k in args},
     }
     record["dataset"] = record.get("dataset") or ["synthetic"]
+    if not record.get("distill_from"):  # a teacher's settings mean nothing without one
+        for key in ("distill_from", "distill_weight", "distill_iters"):
+            record.pop(key, None)
     if "averaged_steps" in meta:
         record["averaged_steps"] = list(meta["averaged_steps"])
     record["lineage"] = list(meta.get("lineage", []))
