@@ -15,23 +15,24 @@ from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
 from launch import LaunchDescription
+from wave_stereo_ros.settings import NAMESPACE, NODE_NAME, TOPICS
 
 PACKAGE = 'wave_stereo_ros'
 DEFAULT_PARAMETERS = os.path.join(get_package_share_directory(PACKAGE), 'config',
                                   'stereo_node.yaml')
-# launch argument -> (the node's relative input topic, what it is)
+# launch argument -> (the node's relative input topic, what it is); the topics' home is settings
 INPUT_REMAPPINGS = {
-    'left_image': ('left/image_rect', 'rectified left image (sensor_msgs/Image)'),
-    'right_image': ('right/image_rect', 'rectified right image (sensor_msgs/Image)'),
-    'left_camera_info': ('left/camera_info', 'left sensor_msgs/CameraInfo'),
-    'right_camera_info': ('right/camera_info', 'right sensor_msgs/CameraInfo'),
+    'left_image': (TOPICS.left_image, 'rectified left image (sensor_msgs/Image)'),
+    'right_image': (TOPICS.right_image, 'rectified right image (sensor_msgs/Image)'),
+    'left_camera_info': (TOPICS.left_info, 'left sensor_msgs/CameraInfo'),
+    'right_camera_info': (TOPICS.right_info, 'right sensor_msgs/CameraInfo'),
 }
 
 
 def generate_launch_description():
     """Declare the namespace, parameter file and input topics, then start the node."""
     arguments = [
-        DeclareLaunchArgument('namespace', default_value='stereo',
+        DeclareLaunchArgument('namespace', default_value=NAMESPACE.strip('/'),
                               description='Namespace of the node and its outputs.'),
         DeclareLaunchArgument('params_file', default_value=DEFAULT_PARAMETERS,
                               description='YAML file with the stereo_node parameters.'),
@@ -43,7 +44,7 @@ def generate_launch_description():
     node = Node(
         package=PACKAGE,
         executable='stereo_node',
-        name='stereo_node',
+        name=NODE_NAME,
         namespace=LaunchConfiguration('namespace'),
         parameters=[LaunchConfiguration('params_file')],
         remappings=[(topic, LaunchConfiguration(name))

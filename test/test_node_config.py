@@ -11,6 +11,7 @@ from wave_stereo_ros.offline.parameters_file import flatten
 from wave_stereo_ros.ros.parameters import PARAMETER_DEFAULTS, PARAMETERS
 from wave_stereo_ros.ros.stereo_inputs import INPUTS
 from wave_stereo_ros.ros.stereo_node import StereoNode
+from wave_stereo_ros.settings import NAMESPACE
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / 'config' / 'stereo_node.yaml'
@@ -105,7 +106,7 @@ def test_inconsistent_yaml_values_stop_the_start(tmp_path):
         rclpy.try_shutdown(context=context)
 
 
-def test_launch_file_is_valid_python_naming_the_yaml_executable_and_inputs():
+def test_launch_file_is_valid_python_naming_the_yaml_and_executable():
     source = LAUNCH.read_text()
     tree = ast.parse(source)
     compile(tree, str(LAUNCH), 'exec')
@@ -114,7 +115,7 @@ def test_launch_file_is_valid_python_naming_the_yaml_executable_and_inputs():
     strings = {node.value for node in ast.walk(tree)
                if isinstance(node, ast.Constant) and isinstance(node.value, str)}
     assert {'stereo_node.yaml', 'stereo_node', 'wave_stereo_ros', 'config'} <= strings
-    assert {topic for topic, _ in INPUTS} <= strings
+    assert not {topic for topic, _ in INPUTS} & strings, 'the topic names have one home: settings'
 
 
 def test_launch_description_builds_when_launch_ros_is_installed():
@@ -123,6 +124,11 @@ def test_launch_description_builds_when_launch_ros_is_installed():
     exec(compile(LAUNCH.read_text(), str(LAUNCH), 'exec'), namespace)
     description = namespace['generate_launch_description']()
     assert any(type(entity).__name__ == 'Node' for entity in description.entities)
+    defaults = {entity.name: ''.join(part.text for part in entity.default_value)
+                for entity in description.entities if hasattr(entity, 'default_value')}
+    assert defaults['namespace'] == NAMESPACE.strip('/')
+    input_arguments = ('left_image', 'right_image', 'left_camera_info', 'right_camera_info')
+    assert [defaults[name] for name in input_arguments] == [topic for topic, _ in INPUTS]
 
 
 def test_install_has_the_yaml_and_launch_file(package_prefix):
