@@ -11,6 +11,7 @@ import pytest
 import torch
 
 from wave_stereo_ros.model import WaveStereo, WaveStereoConfig, read_checkpoint, save_checkpoint
+from wave_stereo_ros.training.data import synthetic_batch
 from wave_stereo_ros.training.train import build_parser, train
 
 REPO = Path(__file__).resolve().parents[1]
@@ -282,16 +283,6 @@ def test_averaged_checkpoints_hold_the_mean_weights_and_the_last_run_record(tmp_
     assert "holds another architecture" in capsys.readouterr().err
 
 
-def _synthetic_batch(crop=(64, 128), size=2):
-    from torch.utils.data import default_collate
-
-    from wave_stereo_ros.training.augment import AugmentConfig
-    from wave_stereo_ros.training.data import TrainingMixture, build_source
-    mixture = TrainingMixture([build_source("synthetic", crop, 0)], AugmentConfig(crop_size=crop),
-                              size, 0)
-    return default_collate([mixture[i] for i in range(size)])
-
-
 def test_distillation_fits_the_teachers_prediction_on_every_pixel(tmp_path):
     from wave_stereo_ros.training.loss import sequence_loss
     from wave_stereo_ros.training.train import (
@@ -305,7 +296,7 @@ def test_distillation_fits_the_teachers_prediction_on_every_pixel(tmp_path):
                                       "--distill-iters", "2"])
     teacher = build_teacher(args, torch.device("cpu"))
     assert not teacher.training and not any(p.requires_grad for p in teacher.parameters())
-    batch = _synthetic_batch()
+    batch = synthetic_batch((64, 128), 2)
     batch["valid"] = torch.zeros_like(batch["valid"])  # no ground truth: only the teacher
     torch.manual_seed(0)
     student = WaveStereo(WaveStereoConfig(hidden_dim=32)).train()

@@ -16,13 +16,11 @@ import sys
 import time
 
 import torch
-from torch.utils.data import default_collate
 
 from ..inference.capabilities import torch_bf16_note
 from ..machine import cpu_name
 from ..model import WaveStereo, WaveStereoConfig
-from ..training.augment import AugmentConfig
-from ..training.data import TrainingMixture, build_source
+from ..training.data import synthetic_batch
 from ..training.train import build_optimiser, build_parser, train_step
 
 PRECISIONS = ("fp32", "bf16")
@@ -58,9 +56,7 @@ def main(argv=None) -> int:
     step_args = build_parser().parse_args([
         "--out", "unused", "--device", "cpu", "--crop", *map(str, crop),
         "--batch-size", str(args.batch_size), "--train-iters", str(args.train_iters)])
-    mixture = TrainingMixture([build_source("synthetic", crop, args.seed)],
-                              AugmentConfig(crop_size=crop), args.batch_size, args.seed)
-    batch = default_collate([mixture[i] for i in range(args.batch_size)])
+    batch = synthetic_batch(crop, args.batch_size, args.seed)
     runs = {}
     for precision in PRECISIONS:
         torch.manual_seed(args.seed)

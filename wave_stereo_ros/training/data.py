@@ -119,3 +119,13 @@ class TrainingMixture(torch.utils.data.Dataset):
             "disparity": torch.from_numpy(disparity)[None],
             "valid": torch.from_numpy(valid)[None],
         }
+
+
+def synthetic_batch(crop_size: Sequence[int], size: int, seed: int = 0) -> dict:
+    """One collated batch of augmented synthetic pairs: a training step without a loader.
+
+    Step timing and the training tests take it, so they see the batches that training sees.
+    """
+    mixture = TrainingMixture([build_source("synthetic", crop_size, seed)],
+                              AugmentConfig(crop_size=tuple(crop_size)), size, seed)
+    return torch.utils.data.default_collate([mixture[i] for i in range(size)])
