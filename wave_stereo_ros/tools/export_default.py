@@ -39,9 +39,10 @@ from ..training.train import LAST_CHECKPOINT
 MAX_BYTES = 16 * 1024 * 1024
 RECORDED_ARGS = ("seed", "dataset", "steps", "batch_size", "crop", "final_crop",
                  "final_crop_from", "train_iters", "lr", "pct_start", "weight_decay", "clip",
-                 "edge_weight", "init_weights", "precision", "distill_from", "distill_weight",
-                 "distill_iters")
+                 "edge_weight", "init_weights", "precision")
 """The run's arguments a weights file's training record keeps, for its card."""
+DISTILLATION_ARGS = ("distill_from", "distill_weight", "distill_iters")
+"""Kept beside them only for a run with a teacher: without one they mean nothing."""
 
 
 def export_weights(checkpoint: Path, out: Path, hardware: str) -> Dict:
@@ -57,11 +58,10 @@ def export_weights(checkpoint: Path, out: Path, hardware: str) -> Dict:
         "hardware": hardware,
         "source_checkpoint": str(checkpoint),
         **{k: args[k] for k in RECORDED_ARGS if k in args},
+        **({k: args[k] for k in DISTILLATION_ARGS if k in args} if args.get("distill_from")
+           else {}),
     }
     record["dataset"] = record.get("dataset") or ["synthetic"]
-    if not record.get("distill_from"):  # a teacher's settings mean nothing without one
-        for key in ("distill_from", "distill_weight", "distill_iters"):
-            record.pop(key, None)
     if "averaged_steps" in meta:
         record["averaged_steps"] = list(meta["averaged_steps"])
     record["lineage"] = list(meta.get("lineage", []))
