@@ -10,7 +10,6 @@ A requested device or precision the machine cannot run is a ValueError, never a 
 """
 
 import logging
-import os
 import re
 import shutil
 from pathlib import Path
@@ -21,7 +20,7 @@ import torch
 
 from .capabilities import ONNXRUNTIME_PROVIDERS, OPENVINO_CAPABILITY, openvino_capabilities
 from .confidence import confidence_mass
-from .export import INPUTS, OUTPUTS, NetworkSettings, cached_export, fsync_path
+from .export import INPUTS, OUTPUTS, NetworkSettings, cached_export, partial_path, publish
 from .preprocess import normalize_and_pad
 
 log = logging.getLogger(__name__)
@@ -179,11 +178,9 @@ class OnnxRuntimeBackend(ExportedBackend):
             from onnxruntime.transformers.float16 import convert_float_to_float16
 
             converted = convert_float_to_float16(onnx.load(str(path)), keep_io_types=True)
-            partial = target.with_name(f".{target.stem}.{os.getpid()}.onnx")
+            partial = partial_path(target)
             onnx.save(converted, str(partial))
-            fsync_path(partial)
-            partial.replace(target)
-            fsync_path(target.parent)
+            publish((partial, target))
         return target
 
     def infer(self, session, feeds):

@@ -245,12 +245,9 @@ def cached_export(model: nn.Module, settings: NetworkSettings, root: Optional[Pa
         if problem:
             log.warning("cached model %s %s: moved aside (name + %s), exporting it again",
                         path, problem, _move_aside(path))
-        partial = path.with_name(f".{path.stem}.{os.getpid()}.onnx")
+        partial = partial_path(path)
         info = export_onnx(model, partial, settings, digest, weights_sha256_of="state_dict")
-        for source, target in ((partial, path), (metadata_path(partial), metadata_path(path))):
-            fsync_path(source)
-            source.replace(target)
-        fsync_path(path.parent)
+        publish((partial, path), (metadata_path(partial), metadata_path(path)))
     return CachedExport(path, True, info["model_sha256"])
 
 
@@ -290,6 +287,22 @@ def _move_aside(path: Path) -> str:
         if source.exists():
             source.replace(source.with_name(source.name + suffix))
     return suffix
+
+
+def partial_path(path: Path) -> Path:
+    """Where this process writes ``path`` before :func:`publish` (hidden, one per process)."""
+    return path.with_name(f".{path.stem}.{os.getpid()}{path.suffix}")
+
+
+def publish(*moves: Tuple[Path, Path]) -> None:
+    """Rename each written file over its target, flushed, then flush the folder.
+
+    A reader of the cache then sees the old file or the whole new one, also after a power loss.
+    """
+    for source, target in moves:
+        fsync_path(source)
+        source.replace(target)
+    fsync_path(moves[-1][1].parent)
 
 
 def fsync_path(path: Path) -> None:

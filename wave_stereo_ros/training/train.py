@@ -591,7 +591,7 @@ def _train(args, dist_info: Distributed, device: torch.device) -> Dict[str, floa
                             "step_seconds": elapsed / max(window_samples, 1)
                             * args.batch_size * dist_info.world,
                             "samples": step * args.batch_size * dist_info.world,
-                            **{k: scalars[k] for k in ("distill",) if k in scalars}}
+                            **({"distill": scalars["distill"]} if teacher is not None else {})}
                 window_start, window_samples = time.monotonic(), 0
                 if log is not None:
                     log.write("train", last_row)
@@ -618,15 +618,16 @@ def _train(args, dist_info: Distributed, device: torch.device) -> Dict[str, floa
 def main(argv=None) -> int:
     """Console entry point (``train`` / ``python -m wave_stereo_ros.training.train``)."""
     args = build_parser().parse_args(argv)
-    for name in ("steps", "batch_size", "train_iters", "save_every", "log_every"):
+    for name in ("steps", "batch_size", "train_iters", "save_every", "log_every",
+                 "distill_iters"):
         if getattr(args, name) < 1:
             print(f"train: --{name.replace('_', '-')} must be >= 1", file=sys.stderr)
             return 2
     if args.keep_every < 0:
         print("train: --keep-every must be >= 0 (0 keeps only last.pth)", file=sys.stderr)
         return 2
-    if args.distill_weight < 0 or args.distill_iters < 1:
-        print("train: --distill-weight must be >= 0 and --distill-iters >= 1", file=sys.stderr)
+    if args.distill_weight < 0:
+        print("train: --distill-weight must be >= 0", file=sys.stderr)
         return 2
     if (args.final_crop is None) != (args.final_crop_from is None):
         print("train: --final-crop and --final-crop-from go together", file=sys.stderr)
