@@ -203,6 +203,10 @@ def test_command_line_rejects_bad_values(tmp_path, capsys):
     assert "needs CUDA" in capsys.readouterr().err
     assert main(["--out", str(tmp_path), "--keep-every", "-1"]) == 2
     assert "--keep-every must be >= 0" in capsys.readouterr().err
+    assert main(["--out", str(tmp_path), "--distill-iters", "0"]) == 2
+    assert "--distill-iters must be >= 1" in capsys.readouterr().err
+    assert main(["--out", str(tmp_path), "--distill-weight", "-1"]) == 2
+    assert "--distill-weight must be >= 0" in capsys.readouterr().err
 
 
 def test_keep_every_leaves_a_copy_of_the_checkpoint_at_each_multiple(tmp_path):
