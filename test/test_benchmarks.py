@@ -35,6 +35,14 @@ def line_starting(out, prefix):
     return lines[0]
 
 
+def percent_bounds(numerator, denominator, half_step):
+    """Return the range of 100 * numerator / denominator that values printed rounded to
+    ``2 * half_step`` allow, widened by the rounding of a percent printed to 0.1."""
+    lowest = 100 * (numerator - half_step) / (denominator + half_step)
+    highest = 100 * (numerator + half_step) / max(denominator - half_step, 1e-9)
+    return lowest - 0.05, highest + 0.05
+
+
 def test_benchmark_pair_has_the_positive_disparity_it_is_made_with():
     left, right = engine_benchmark.stereo_pair(8, 40, shift=12)
     assert left.shape == right.shape == (8, 40, 3)
@@ -147,8 +155,8 @@ def test_offline_benchmark_compares_replay_with_the_engine_alone(tmp_path, capsy
     engine_s, wall_s, overhead_ms, engine_share = numbers(line_starting(out, "within the"))
     assert 0 <= engine_s <= wall_s and wall_s > 0 and overhead_ms >= 0
     # The seconds are printed to 0.01 s, the share from the unrounded ones.
-    assert (100 * (engine_s - 0.005) / (wall_s + 0.005) <= engine_share
-            <= 100 * (engine_s + 0.005) / max(wall_s - 0.005, 1e-9))
+    lowest, highest = percent_bounds(engine_s, wall_s, half_step=0.005)
+    assert lowest <= engine_share <= highest
     assert "pairs: read 2, paired 2, processed 2, skipped 0" in out
     # The warm-up and the timed replay each wrote every pair.
     assert disparity_count(scratch) == disparity_count(f"{scratch}_timed") == 2
@@ -175,8 +183,9 @@ def check_node_row(row, stand_in_ms=None):
     assert len(row) == 7 and all(math.isfinite(value) for value in row)
     assert decode >= 0 and cloud >= 0 and inference > 0 and end_to_end > 0
     assert inference <= total
-    assert overhead == pytest.approx(total - inference, abs=0.11)
-    assert e2e_minus == pytest.approx(end_to_end - inference, abs=0.11)
+    # Each of the three values is printed to 0.1 ms from unrounded ones: 3 x 0.05 apart at most.
+    assert overhead == pytest.approx(total - inference, abs=0.15 + 1e-9)
+    assert e2e_minus == pytest.approx(end_to_end - inference, abs=0.15 + 1e-9)
     if stand_in_ms is not None:
         assert inference >= stand_in_ms  # the stand-in sleeps that long
 
@@ -202,7 +211,9 @@ def test_benchmark_node_with_the_real_engine_prints_one_row_per_frame(capsys,
     node_cpu_ms, _ = numbers(line_starting(out, "CPU per timed frame:"))
     assert node_cpu_ms > 0
     assert overhead == table["median"][4]
-    assert percent == pytest.approx(100 * overhead / table["median"][1], abs=0.2)
+    # The percent comes from the unrounded times, the table prints them to 0.1 ms.
+    lowest, highest = percent_bounds(overhead, table["median"][1], half_step=0.05)
+    assert lowest <= percent <= highest
     assert "stream:" not in out
 
 
