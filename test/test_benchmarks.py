@@ -13,6 +13,7 @@ import pytest
 from helpers.bags import write_shifted_pair_bag
 
 from wave_stereo_ros.inference import capabilities
+from wave_stereo_ros.inference.runtime_choice import choose_runtime
 from wave_stereo_ros.machine import cpu_name
 from wave_stereo_ros.offline.parameters_file import read_parameters_file
 from wave_stereo_ros.pipeline.bagio import open_reader
@@ -36,8 +37,11 @@ def line_starting(out, prefix):
 
 
 def percent_bounds(numerator, denominator, half_step):
-    """Return the range of 100 * numerator / denominator that values printed rounded to
-    ``2 * half_step`` allow, widened by the rounding of a percent printed to 0.1."""
+    """Return the range of 100 * numerator / denominator that its rounded terms allow.
+
+    The terms were printed rounded to ``2 * half_step``; the range is widened by the rounding
+    of a percent printed to 0.1.
+    """
     lowest = 100 * (numerator - half_step) / (denominator + half_step)
     highest = 100 * (numerator + half_step) / max(denominator - half_step, 1e-9)
     return lowest - 0.05, highest + 0.05
@@ -55,7 +59,9 @@ def test_engine_benchmark_reports_latency_memory_stages_and_throughput(capsys):
     assert engine_benchmark.main(["--height", "64", "--width", "96", "--iterations", "2",
                                   "--device", "cpu", "--repeats", "2", "--warmup", "1"]) is None
     out = capsys.readouterr().out
-    assert out.startswith("WAVE-Stereo 64x96, 2 iterations, cpu fp32, ")
+    # precision auto: bf16 where OpenVINO reports it for this CPU, else fp32.
+    chosen = choose_runtime(capabilities.this_machine(), backend="torch", device="cpu")
+    assert out.startswith(f"WAVE-Stereo 64x96, 2 iterations, cpu {chosen.precision}, ")
     assert ", 2 runs, load average " in out
     total_median, total_min = numbers(line_starting(out, "total"))
     network_median, network_min = numbers(line_starting(out, "network  median"))

@@ -188,10 +188,12 @@ def test_real_network_replayed_from_the_command_line_scores_a_known_shift(tmp_pa
     assert [row["scene"] for row in per_frame] == [f"shifted{i}" for i in range(frames)]
     assert all(0 < float(row["epe"]) < 2.0 for row in per_frame)
     # The scores are those of the engine's own answers: the bag kept d, and the 2 px cx
-    # offset taken out for the DisparityImage was put back.
+    # offset taken out for the DisparityImage was put back. The same auto choice as the
+    # replay's (bf16 where OpenVINO reports it), so that the answers are the same.
     from wave_stereo_ros.inference import StereoEngine
 
-    engine = StereoEngine(device="cpu", backend="torch", precision="fp32", iterations=2)
+    engine = StereoEngine(device="cpu", iterations=2)
+    assert (engine.device, engine.precision) == (chosen.device, chosen.precision)
     errors = []
     for index in range(frames):
         left, right, gt = shifted_pair(index)
@@ -334,8 +336,10 @@ def test_bundled_sample_reproduces_the_model_cards_side_by_side_scores(tmp_path,
     shipped = json.loads((Path(evaluate.__file__).parents[1] / "weights" / "metrics.json")
                          .read_text())["motorcycle"]
     scores_path = tmp_path / "scores.json"
-    assert evaluate.main(["--bundled-sample", "--device", "cpu", "--json",
-                          str(scores_path)]) == 0
+    # fp32 pinned: the card's scores are fp32 ones, and a CPU with bf16 would pick bf16 (its
+    # bad-1 is about 0.1 point away, on a 2-core AMD EPYC with avx512_bf16).
+    assert evaluate.main(["--bundled-sample", "--device", "cpu", "--precision", "fp32",
+                          "--json", str(scores_path)]) == 0
     table = capsys.readouterr().out
     assert "| OpenCV StereoSGBM (reference settings) | 26.8 | 25.3 | 24.6 | 6.10 |" in table
     scores = json.loads(scores_path.read_text())

@@ -140,7 +140,7 @@ def test_export_settings_are_checked_before_tracing(bad, message):
 def test_fp32_backends_match_torch_on_the_parity_fixture(backend, parity_model, fixture, cache,
                                                          torch_result):
     engine = StereoEngine.from_model(parity_model, device="cpu", iterations=8, backend=backend,
-                                     cache_dir=str(cache))
+                                     precision="fp32", cache_dir=str(cache))
     result = engine.infer(fixture["left_rgb"], fixture["right_rgb"])
     assert result.device == {"onnxruntime": "onnxruntime:cpu", "openvino": "openvino:CPU"}[backend]
     assert (result.network_size, result.pgcp_injections) == ((160, 320), 3)
