@@ -7,8 +7,10 @@ import pytest
 from wave_stereo_ros.inference import capabilities
 from wave_stereo_ros.inference.runtime_choice import Machine, choose_runtime
 
-AVX2_ONLY = Machine(openvino_cpu=("FP32", "INT8", "BIN", "EXPORT_IMPORT"))  # AMD EPYC (Zen)
+AVX2_ONLY = Machine(openvino_cpu=("FP32", "INT8", "BIN", "EXPORT_IMPORT"))  # AMD EPYC (Zen 3)
 AMX = Machine(openvino_cpu=("FP32", "BF16", "INT8", "BIN", "EXPORT_IMPORT"))  # Xeon with AMX
+# AMD EPYC Zen 5 (avx512_bf16, no AMX), as OpenVINO 2026.4 lists it, BF16 first.
+AVX512_BF16 = Machine(openvino_cpu=("BF16", "WINOGRAD", "FP32", "INT8", "BIN", "EXPORT_IMPORT"))
 NO_OPENVINO = Machine()
 CUDA = Machine(cuda_gpu="NVIDIA H100", cuda_bf16=True, openvino_cpu=AVX2_ONLY.openvino_cpu)
 OLD_CUDA = Machine(cuda_gpu="Tesla T4", cuda_bf16=False)
@@ -19,6 +21,8 @@ OLD_CUDA = Machine(cuda_gpu="Tesla T4", cuda_bf16=False)
      "auto: fp32 (OpenVINO does not report BF16 for this CPU)"),
     (AMX, "openvino", "bf16", "backend auto: openvino on the CPU (no CUDA GPU); precision auto: "
      "bf16 (OpenVINO reports BF16 for this CPU)"),
+    (AVX512_BF16, "openvino", "bf16", "backend auto: openvino on the CPU (no CUDA GPU); precision "
+     "auto: bf16 (OpenVINO reports BF16 for this CPU)"),
     (NO_OPENVINO, "torch", "fp32", "backend auto: torch on the CPU (no CUDA GPU, OpenVINO not "
      "installed); precision auto: fp32 (OpenVINO is not installed to report bf16 support)"),
     (CUDA, "torch", "bf16", "backend auto: torch on the CUDA GPU (NVIDIA H100); precision auto: "

@@ -1,9 +1,10 @@
 """What this machine's runtimes report they can run, asked once and kept in one place.
 
 Precisions are decided from the runtimes themselves (OpenVINO's ``OPTIMIZATION_CAPABILITIES``,
-torch's CPU capability and CUDA query), never from a CPU's brand name: an AMD EPYC with AVX2
-lists FP32 and INT8 only, an Intel Xeon with AMX or avx512_bf16 adds BF16. The benchmarks, the
-parity check, the tests' capability skips and the automatic backend choice all ask here.
+torch's CPU capability and CUDA query), never from a CPU's brand name: an AMD EPYC Zen 3 (AVX2)
+lists FP32 and INT8 only; an Intel Xeon with AMX, or an AMD EPYC Zen 5 (avx512_bf16), adds
+BF16. The benchmarks, the parity check, the tests' capability skips and the automatic backend
+choice all ask here.
 """
 
 import functools

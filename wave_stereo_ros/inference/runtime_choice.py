@@ -1,7 +1,7 @@
 """``backend: auto`` and ``precision: auto``: the fastest path this machine's runtimes report.
 
 One pure function over a description of the machine, so that every rule is tested against
-the machines the project meets (no GPU, CUDA, AMX, AVX2 only) without owning them:
+the machines the project meets (no GPU, CUDA, AMX, avx512_bf16, AVX2 only) without owning them:
 
 - a CUDA GPU: torch on it, in bf16 where the GPU has it, else fp32 (fp16 is never chosen
   for the user: its range is untested on this network);
