@@ -251,3 +251,31 @@ def test_the_cuda_fp16_copy_is_converted_once_and_leaves_no_partial_file(pristin
     written = copy.stat().st_mtime_ns
     assert OnnxRuntimeBackend._fp16_copy(source) == copy
     assert copy.stat().st_mtime_ns == written  # the second engine reuses the file
+
+
+def test_tensorrt_engines_live_beside_their_model_and_go_when_it_is_damaged(
+        model, tmp_path, monkeypatch):
+    # No GPU here: onnxruntime is made to list TensorRT, which the constructor only checks.
+    import onnxruntime
+
+    from wave_stereo_ros.inference.backends import OnnxRuntimeBackend
+    monkeypatch.setattr(onnxruntime, "get_available_providers",
+                        lambda: ["TensorrtExecutionProvider", "CPUExecutionProvider"])
+    backend = OnnxRuntimeBackend(model, tmp_path, "tensorrt:1", "fp16", threads=2)
+    damaged, other = tmp_path / "a" / f"{NAME}.onnx", tmp_path / "b" / f"{NAME}.onnx"
+    options = backend.provider_options(damaged)
+    assert options == {"device_id": "1", "trt_fp16_enable": "True",
+                       "trt_engine_cache_enable": "True",
+                       "trt_engine_cache_path": str(damaged.with_name(f"{NAME}.tensorrt")),
+                       "trt_engine_cache_prefix": "fp16"}
+    for path in (damaged, other):  # each with an engine, and a model of its own
+        engines = path.with_name(f"{NAME}.tensorrt")
+        engines.mkdir(parents=True)
+        (engines / "fp16_TRTKernel_graph_1_sm86.engine").write_bytes(b"engine")
+        path.write_bytes(b"model")
+    damaged.with_name(f"{NAME}.fp16.onnx").write_bytes(b"CUDA fp16 copy")
+    backend.discard_compiled(damaged)
+    assert sorted(p.name for p in damaged.parent.iterdir()) == [f"{NAME}.onnx"]
+    assert [p.name for p in other.with_name(f"{NAME}.tensorrt").iterdir()] == [
+        "fp16_TRTKernel_graph_1_sm86.engine"]  # another model's engines are kept
+    assert OnnxRuntimeBackend(model, tmp_path, "cpu", "fp32", 2).provider_options(damaged) == {}

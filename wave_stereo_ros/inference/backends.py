@@ -147,27 +147,42 @@ class OnnxRuntimeBackend(ExportedBackend):
         options = self.ort.SessionOptions()
         options.intra_op_num_threads = self.threads
         options.graph_optimization_level = self.ort.GraphOptimizationLevel.ORT_ENABLE_ALL
-        provider_options = {}
         if self.kind != "cpu":
             options.add_session_config_entry("session.disable_cpu_ep_fallback", "1")
-            provider_options["device_id"] = str(self.index)
-        if self.kind == "tensorrt":
-            provider_options.update(
-                trt_fp16_enable=str(self.precision == "fp16"), trt_engine_cache_enable="True",
-                trt_engine_cache_path=str(self.cache / "tensorrt"))
         model = str(path)
         if self.kind == "cuda" and self.precision == "fp16":
             model = str(self._fp16_copy(path))
-        session = self.ort.InferenceSession(model, options,
-                                            providers=[(self.provider, provider_options)])
+        session = self.ort.InferenceSession(
+            model, options, providers=[(self.provider, self.provider_options(path))])
         if session.get_providers()[0] != self.provider:
             raise ValueError(f"onnxruntime did not load {self.provider} "
                              f"(got {session.get_providers()})")
         return session
 
+    def provider_options(self, path: Path) -> Dict[str, str]:
+        """Return the provider's options for the model at ``path``: its GPU, TensorRT's cache."""
+        if self.kind == "cpu":
+            return {}
+        options = {"device_id": str(self.index)}
+        if self.kind == "tensorrt":
+            # Engines go in a folder of the model's own, which discard_compiled can clear.
+            options.update(trt_fp16_enable=str(self.precision == "fp16"),
+                           trt_engine_cache_enable="True",
+                           trt_engine_cache_path=str(self._engine_folder(path)),
+                           trt_engine_cache_prefix=self.precision)
+        return options
+
+    @staticmethod
+    def _engine_folder(path: Path) -> Path:
+        return path.with_name(f"{path.stem}.tensorrt")
+
     def discard_compiled(self, path: Path) -> None:
-        """Delete the fp16 copy made from ``path``, which would keep a damaged model's faults."""
+        """Delete what was built from ``path``, which would keep a damaged model's faults.
+
+        That is the CUDA fp16 copy and TensorRT's engines, kept in a folder beside the model.
+        """
         path.with_name(f"{path.stem}.fp16.onnx").unlink(missing_ok=True)
+        shutil.rmtree(self._engine_folder(path), ignore_errors=True)
 
     @staticmethod
     def _fp16_copy(path: Path) -> Path:
