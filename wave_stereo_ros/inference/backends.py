@@ -176,18 +176,22 @@ class OnnxRuntimeBackend(ExportedBackend):
     def _engine_folder(path: Path) -> Path:
         return path.with_name(f"{path.stem}.tensorrt")
 
+    @staticmethod
+    def _fp16_path(path: Path) -> Path:
+        return path.with_name(f"{path.stem}.fp16.onnx")
+
     def discard_compiled(self, path: Path) -> None:
         """Delete what was built from ``path``, which would keep a damaged model's faults.
 
         That is the CUDA fp16 copy and TensorRT's engines, kept in a folder beside the model.
         """
-        path.with_name(f"{path.stem}.fp16.onnx").unlink(missing_ok=True)
+        self._fp16_path(path).unlink(missing_ok=True)
         shutil.rmtree(self._engine_folder(path), ignore_errors=True)
 
-    @staticmethod
-    def _fp16_copy(path: Path) -> Path:
+    @classmethod
+    def _fp16_copy(cls, path: Path) -> Path:
         """Convert the fp32 export to fp16 once, written like an export (own name, flushed)."""
-        target = path.with_name(f"{path.stem}.fp16.onnx")
+        target = cls._fp16_path(path)
         if not target.is_file():
             import onnx
             from onnxruntime.transformers.float16 import convert_float_to_float16
